@@ -18,6 +18,7 @@ import math
 import os
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 ENV_SCALE = "ASV_TIME_SCALE"
@@ -144,11 +145,15 @@ class Rate:
         """Clock seconds until the next period boundary (negative when late)."""
         return self._next - monotonic()
 
-    def sleep(self) -> None:
-        """Sleep to the next period boundary, then count the iteration."""
+    def sleep(self, wait: Callable[[float], object] | None = None) -> None:
+        """Sleep to the next period boundary, then count the iteration.
+
+        ``wait(wall_seconds)`` replaces ``time.sleep`` (e.g. ``Event.wait`` so a
+        stop request interrupts the sleep).
+        """
         left = self.remaining()
         if left > 0:
-            sleep(left)
+            (wait or time.sleep)(to_wall(left))
             self._next += self.period
         else:
             self.overruns += 1

@@ -43,8 +43,12 @@ def geodetic_to_enu(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """WGS84 (deg, deg, m) → ENU (east, north, up) metres about ``origin``."""
     e, n, u = pymap3d.geodetic2enu(
-        np.asarray(lat, float), np.asarray(lon, float), np.asarray(alt, float),
-        origin.lat0, origin.lon0, origin.alt0,
+        np.asarray(lat, float),
+        np.asarray(lon, float),
+        np.asarray(alt, float),
+        origin.lat0,
+        origin.lon0,
+        origin.alt0,
     )
     return np.asarray(e), np.asarray(n), np.asarray(u)
 
@@ -54,8 +58,12 @@ def enu_to_geodetic(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """ENU metres about ``origin`` → WGS84 (lat deg, lon deg, alt m)."""
     lat, lon, alt = pymap3d.enu2geodetic(
-        np.asarray(east, float), np.asarray(north, float), np.asarray(up, float),
-        origin.lat0, origin.lon0, origin.alt0,
+        np.asarray(east, float),
+        np.asarray(north, float),
+        np.asarray(up, float),
+        origin.lat0,
+        origin.lon0,
+        origin.alt0,
     )
     return np.asarray(lat), np.asarray(lon), np.asarray(alt)
 

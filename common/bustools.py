@@ -1,0 +1,277 @@
+"""Bus inspection behind ``asv status`` and ``asv topic list|echo|hz|pub``.
+
+The pure parts (table rows, rate estimates, printable views of messages) are
+plain functions; the commands only wire them to a ``Bus``.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import math
+import sys
+import threading
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from common import clock, messages
+from common.bus import Bus
+from common.messages import Health, Message, MessageError
+
+
+# -- pure helpers --------------------------------------------------------------
+def printable(value: Any, max_items: int = 8) -> Any:
+    """A JSON-friendly view of a decoded message field (arrays summarised)."""
+    if isinstance(value, Message):
+        return {k: printable(v, max_items) for k, v in vars(value).items()}
+    if isinstance(value, np.ndarray):
+        view: dict[str, Any] = {"dtype": str(value.dtype), "shape": list(value.shape)}
+        if value.size and value.dtype.kind in "fiu":
+            finite = value[np.isfinite(value)] if value.dtype.kind == "f" else value
+            if finite.size:
+                view |= {"min": float(finite.min()), "max": float(finite.max())}
+        if value.size <= max_items:
+            view["values"] = value.tolist()
+        return view
+    if isinstance(value, bytes):
+        return f"<{len(value)} bytes>"
+    if isinstance(value, dict):
+        return {str(k): printable(v, max_items) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        items = [printable(v, max_items) for v in value[:max_items]]
+        return items + [f"... {len(value) - max_items} more"] if len(value) > max_items else items
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    return value
+
+
+@dataclass
+class RateWindow:
+    """Arrival times of one topic; rate over a sliding window of clock seconds."""
+
+    window_s: float = 5.0
+    times: collections.deque[float] = field(default_factory=collections.deque)
+    count: int = 0
+
+    def add(self, t: float) -> None:
+        self.times.append(t)
+        self.count += 1
+        while self.times and t - self.times[0] > self.window_s:
+            self.times.popleft()
+
+    def hz(self, now: float | None = None) -> float:
+        ts = self.times
+        if len(ts) < 2:
+            return 0.0
+        if now is not None and now - ts[-1] > self.window_s:
+            return 0.0
+        return (len(ts) - 1) / (ts[-1] - ts[0]) if ts[-1] > ts[0] else 0.0
+
+
+@dataclass
+class HealthRow:
+    service: str
+    status: str
+    age_s: float
+    loop_hz: float
+    latency_ms: float
+    dropped_bad: int
+    message: str
+
+
+def health_rows(
+    latest: dict[str, tuple[float, Health]], now: float, stale_s: float = 3.0
+) -> list[HealthRow]:
+    """Table rows from the latest heartbeat per service; a silent service shows ``stale``."""
+    rows = []
+    for svc, (t, h) in sorted(latest.items()):
+        age = max(0.0, now - t)
+        bad = sum(v for k, v in h.counters.items() if k.endswith("dropped_bad"))
+        rows.append(
+            HealthRow(
+                svc,
+                h.status if age <= stale_s else "stale",
+                age,
+                h.loop_hz,
+                h.latency_ms,
+                bad,
+                h.message,
+            )
+        )
+    return rows
+
+
+def parse_pub_fields(topic: str, text: str) -> Message:
+    """Build the topic's message from JSON fields named as in Python (``stamp`` defaults to
+    now; arrays as nested lists); raises ``MessageError`` naming the bad field."""
+    mtype = messages.type_for_topic(topic)
+    if mtype is None:
+        raise MessageError("<topic>", f"no message type registered for {topic!r}", message_type="?")
+    try:
+        fields = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise MessageError("<json>", f"not JSON: {e}", message_type=mtype.__name__) from e
+    if not isinstance(fields, dict):
+        raise MessageError(
+            "<json>", "expected a JSON object of fields", message_type=mtype.__name__
+        )
+    fields.setdefault("stamp", clock.now())
+    try:
+        msg = mtype(**fields)
+    except TypeError as e:
+        raise MessageError("<json>", str(e), message_type=mtype.__name__) from e
+    msg.validate()
+    return msg
+
+
+# -- commands --------------------------------------------------------------------
+def _render_table(rows: Iterable[HealthRow]) -> Any:
+    from rich.table import Table
+
+    colour = {"ok": "green", "degraded": "yellow", "failed": "red", "stale": "magenta"}
+    table = Table(title="asv status  (health/*)")
+    for col in ("service", "status", "age s", "loop Hz", "latency ms", "bad msgs", "message"):
+        table.add_column(
+            col, justify="left" if col in ("service", "status", "message") else "right"
+        )
+    for r in rows:
+        table.add_row(
+            r.service,
+            f"[{colour.get(r.status, 'white')}]{r.status}[/]",
+            f"{r.age_s:.1f}",
+            f"{r.loop_hz:.1f}",
+            f"{r.latency_ms:.2f}",
+            str(r.dropped_bad),
+            r.message,
+        )
+    return table
+
+
+def status(bus: Bus, once: float | None = None) -> int:
+    """Live table of ``health/*``; with ``once`` listen that long, print once, exit.
+
+    Returns 0 when at least one heartbeat was seen (``once`` mode), else 1.
+    """
+    from rich.console import Console
+    from rich.live import Live
+
+    latest: dict[str, tuple[float, Health]] = {}
+    lock = threading.Lock()
+
+    def on_health(topic: str, h: Health) -> None:
+        with lock:
+            latest[topic.split("/", 1)[1]] = (clock.now(), h)
+
+    bus.subscribe("health/*", on_health)
+    console = Console(file=sys.stdout)
+    if once is not None:
+        time.sleep(once)
+        with lock:
+            rows = health_rows(latest, clock.now())
+        console.print(_render_table(rows))
+        return 0 if rows else 1
+    with Live(_render_table([]), console=console, refresh_per_second=2) as live:
+        try:
+            while True:
+                time.sleep(0.5)
+                with lock:
+                    live.update(_render_table(health_rows(latest, clock.now())))
+        except KeyboardInterrupt:
+            pass
+    return 0
+
+
+def topic_list(bus: Bus, duration: float = 2.0) -> int:
+    """Listen on every key of this vehicle for ``duration`` s; print key, type, count, Hz."""
+    seen: dict[str, RateWindow] = collections.defaultdict(lambda: RateWindow(window_s=duration))
+    bad: collections.Counter[str] = collections.Counter()
+    lock = threading.Lock()
+
+    def on_raw(topic: str, payload: bytes) -> None:
+        mtype = messages.type_for_topic(topic)
+        ok = True
+        if mtype is not None:
+            try:
+                mtype.decode(payload)
+            except MessageError:
+                ok = False
+        with lock:
+            seen[topic].add(time.monotonic())
+            if not ok:
+                bad[topic] += 1
+
+    bus.subscribe_raw("**", on_raw)
+    time.sleep(duration)
+    with lock:
+        for topic in sorted(seen):
+            mtype = messages.type_for_topic(topic)
+            w = seen[topic]
+            print(
+                f"{topic:32s} {mtype.__name__ if mtype else '?':16s} "
+                f"{w.count:6d} msgs {w.hz():7.1f} Hz  {bad[topic]} bad"
+            )
+    if not seen:
+        print(f"no traffic under asv/{bus.vehicle}/ in {duration:g} s", file=sys.stderr)
+    return 0
+
+
+def topic_echo(bus: Bus, topic: str, count: int = 0, timeout: float | None = None) -> int:
+    """Print decoded messages of ``topic`` as JSON lines (``count`` 0 = forever)."""
+    done = threading.Event()
+    n = 0
+
+    def on_msg(t: str, msg: Message) -> None:
+        nonlocal n
+        if done.is_set():
+            return
+        print(json.dumps({"topic": t, **printable(msg)}, default=str), flush=True)
+        n += 1
+        if count and n >= count:
+            done.set()
+
+    bus.subscribe(topic, on_msg, latest_only=False)
+    try:
+        done.wait(timeout)
+    except KeyboardInterrupt:
+        pass
+    return 0 if n or not count else 1
+
+
+def topic_hz(bus: Bus, topic: str, window: float = 5.0, duration: float | None = None) -> int:
+    """Print the receive rate of ``topic`` once a second."""
+    w = RateWindow(window_s=window)
+    lock = threading.Lock()
+
+    def on_raw(_t: str, _p: bytes) -> None:
+        with lock:
+            w.add(time.monotonic())
+
+    bus.subscribe_raw(topic, on_raw)
+    t_end = None if duration is None else time.monotonic() + duration
+    try:
+        while t_end is None or time.monotonic() < t_end:
+            time.sleep(1.0)
+            with lock:
+                print(f"{topic}: {w.hz(time.monotonic()):.2f} Hz ({w.count} msgs)", flush=True)
+    except KeyboardInterrupt:
+        pass
+    return 0
+
+
+def topic_pub(bus: Bus, topic: str, fields_json: str, rate: float = 0.0, count: int = 1) -> int:
+    """Publish a message built from JSON fields, ``count`` times at ``rate`` Hz."""
+    msg = parse_pub_fields(topic, fields_json)
+    time.sleep(0.3)  # let the session find its peers before the first put
+    r = clock.Rate(rate) if rate > 0 else None
+    for i in range(count):
+        if i:
+            msg.stamp = clock.now()
+        bus.publish(topic, msg)
+        if r is not None and i + 1 < count:
+            r.sleep()
+    time.sleep(0.2)
+    return 0

@@ -1,0 +1,242 @@
+"""The ``asv`` command (DESIGN "Commands").
+
+    asv run router|<service>|sim [service flags]   one process (systemd units call this)
+    asv up --stack FILE [--host H] [--time-scale N] supervised stack with restart/backoff
+    asv status [--once S]                           live table of health/*
+    asv topic list|echo|hz|pub ...                  inspect the bus
+    asv demo                                        the main job (see README)
+
+Bus flags (``--vehicle``, ``--connect``) default to ``$ASV_VEHICLE`` and
+``$ASV_ZENOH_CONNECT`` or the local router ``tcp/127.0.0.1:7447``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import importlib.util
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+from common import clock
+
+SERVICES = (
+    "executor",
+    "perception",
+    "sonar",
+    "mapper",
+    "planner",
+    "controller",
+    "vehicle",
+    "webui",
+)
+STACKS = Path(__file__).with_name("stacks")
+
+
+def entry_point(name: str) -> Callable[[list[str]], int] | None:
+    """``main(argv)`` of ``asv run NAME``: router, sim, or services.NAME.node; None if absent."""
+    if name == "router":
+        module = "common.router"
+    elif name == "sim":
+        module = "sim.node"
+    elif name in SERVICES:
+        module = f"services.{name}.node"
+    else:
+        return None
+    try:
+        if importlib.util.find_spec(module) is None:
+            return None
+    except ModuleNotFoundError:
+        return None
+    return importlib.import_module(module).main
+
+
+def available() -> list[str]:
+    return [n for n in ("router", "sim", *SERVICES) if entry_point(n) is not None]
+
+
+def _bus_args(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument("--vehicle", default="", help="vehicle id (default $ASV_VEHICLE or heron)")
+    ap.add_argument(
+        "--connect",
+        action="append",
+        default=None,
+        help="Zenoh endpoint (repeatable; default $ASV_ZENOH_CONNECT or the local "
+        "router tcp/127.0.0.1:7447)",
+    )
+
+
+def _open_bus(args: argparse.Namespace):  # noqa: ANN202 - returns common.bus.Bus
+    from common.bus import Bus, BusConfig
+
+    return Bus(BusConfig(mode="client", connect=args.connect or [], vehicle=args.vehicle))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="asv", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    sub = ap.add_subparsers(dest="cmd", required=True)
+
+    run = sub.add_parser("run", help="run one process", add_help=False)
+    run.add_argument("name", nargs="?", help="router, sim, or a service name")
+
+    up = sub.add_parser("up", help="start a supervised stack")
+    up.add_argument(
+        "--stack",
+        type=Path,
+        default=None,
+        help=f"stack TOML (bundled: {', '.join(sorted(p.stem for p in STACKS.glob('*.toml')))})",
+    )
+    up.add_argument("--host", default="", help="start only the processes of this host")
+    up.add_argument("--time-scale", type=float, default=None, help="override stack.time_scale")
+    up.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        help="stop the stack after this many seconds (default: until Ctrl-C)",
+    )
+
+    st = sub.add_parser("status", help="live table of health/*")
+    _bus_args(st)
+    st.add_argument(
+        "--once",
+        type=float,
+        default=None,
+        metavar="S",
+        help="listen S seconds, print the table once and exit",
+    )
+
+    tp = sub.add_parser("topic", help="inspect the bus")
+    tsub = tp.add_subparsers(dest="topic_cmd", required=True)
+    tl = tsub.add_parser("list", help="keys seen, their types and rates")
+    tl.add_argument("--duration", type=float, default=2.0)
+    te = tsub.add_parser("echo", help="print decoded messages")
+    te.add_argument("topic")
+    te.add_argument("--count", type=int, default=0, help="stop after N messages (0 = forever)")
+    te.add_argument("--timeout", type=float, default=None)
+    th = tsub.add_parser("hz", help="receive rate")
+    th.add_argument("topic")
+    th.add_argument("--window", type=float, default=5.0)
+    th.add_argument("--duration", type=float, default=None)
+    tpub = tsub.add_parser("pub", help="publish a message from JSON fields")
+    tpub.add_argument("topic")
+    tpub.add_argument("fields", help='JSON object, e.g. \'{"left": 0.2, "right": 0.2}\'')
+    tpub.add_argument("--rate", type=float, default=0.0)
+    tpub.add_argument("--count", type=int, default=1)
+    for p in (tl, te, th, tpub):
+        _bus_args(p)
+
+    demo = sub.add_parser("demo", help="the main job on embedded defaults")
+    demo.add_argument(
+        "--duration",
+        type=float,
+        default=6.0,
+        help="seconds the stack runs before the status table is printed",
+    )
+    return ap
+
+
+def cmd_run(argv: list[str]) -> int:
+    if not argv or argv[0] in ("-h", "--help"):
+        print(f"usage: asv run NAME [flags]; NAME in {', '.join(available())}")
+        return 0 if argv else 2
+    name, rest = argv[0], argv[1:]
+    main = entry_point(name)
+    if main is None:
+        print(
+            f"asv run: unknown or not yet built process {name!r}; "
+            f"available: {', '.join(available())}",
+            file=sys.stderr,
+        )
+        return 2
+    return int(main(rest) or 0)
+
+
+def cmd_up(args: argparse.Namespace) -> int:
+    from common.config import ConfigError
+    from common.supervisor import Supervisor, load_stack
+
+    path = args.stack or STACKS / "local.toml"
+    if not path.exists() and (STACKS / f"{path}.toml").exists():
+        path = STACKS / f"{path}.toml"
+    try:
+        stack = load_stack(path)
+    except ConfigError as e:
+        print(f"asv up: {e}", file=sys.stderr)
+        return 2
+    if args.time_scale is not None:
+        stack.stack.time_scale = args.time_scale
+    sup = Supervisor(stack, host=args.host)
+    return sup.run(duration=args.duration)
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    """Until the offline pipeline lands: run the bundled stack, then print ``asv status``."""
+    import time
+
+    from common import bustools
+    from common.bus import Bus, BusConfig
+    from common.supervisor import Supervisor, load_stack
+
+    stack = load_stack(STACKS / "local.toml")
+    sup = Supervisor(stack)
+    sup.start()
+    try:
+        deadline = time.monotonic() + args.duration
+        while time.monotonic() < deadline:
+            sup.poll()
+            time.sleep(0.2)
+        with Bus(
+            BusConfig(mode="client", connect=[stack.stack.router], vehicle=stack.stack.vehicle)
+        ) as bus:
+            return bustools.status(bus, once=2.5)
+    finally:
+        sup.stop()
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "run":
+        return cmd_run(argv[1:])
+    args = build_parser().parse_args(argv)
+    try:
+        clock.configure()
+    except clock.ClockError as e:
+        print(f"asv: {e}", file=sys.stderr)
+        return 2
+    if args.cmd == "up":
+        return cmd_up(args)
+    if args.cmd == "demo":
+        return cmd_demo(args)
+    from common import bustools
+    from common.bus import BusError
+
+    try:
+        bus = _open_bus(args)
+    except BusError as e:
+        print(f"asv: {e}", file=sys.stderr)
+        return 1
+    try:
+        if args.cmd == "status":
+            return bustools.status(bus, args.once)
+        if args.topic_cmd == "list":
+            return bustools.topic_list(bus, args.duration)
+        if args.topic_cmd == "echo":
+            return bustools.topic_echo(bus, args.topic, args.count, args.timeout)
+        if args.topic_cmd == "hz":
+            return bustools.topic_hz(bus, args.topic, args.window, args.duration)
+        from common.messages import MessageError
+
+        try:
+            return bustools.topic_pub(bus, args.topic, args.fields, args.rate, args.count)
+        except MessageError as e:
+            print(f"asv topic pub: {e}", file=sys.stderr)
+            return 2
+    finally:
+        bus.close()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,296 @@
+"""The runtime every onboard service uses (DESIGN "Bus", "Commands").
+
+A service is a ``Service`` subclass: a typed config (a ``ServiceConfig``
+subclass with the paper's values as defaults, overridable from TOML), a
+``setup()`` that declares subscriptions, timers and queryables, and its
+algorithm in plain modules. The runtime adds:
+
+- ``timer(hz, fn)``: a thread calling ``fn`` at ``hz`` clock-Hz (``common.clock``),
+  measuring the rate it achieves and how long each call takes; an exception
+  in ``fn`` is logged and counted, never fatal.
+- the 1 Hz ``health/<service>`` heartbeat: status (ok/degraded/failed),
+  message, measured loop rate of the main timer, counters (the service's own
+  plus its subscriptions' received/dropped_bad), latency of the main loop (ms).
+- clean shutdown on SIGINT/SIGTERM; logging with service name and time.
+
+A node is constructed with a ``Bus``, so tests hand several nodes one shared
+``Bus.memory()`` and drive them without processes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import dataclasses
+import logging
+import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, ClassVar, Literal, TypeVar
+
+from common import clock
+from common.bus import Bus, BusConfig, BusError, Subscription
+from common.config import ConfigError, load
+from common.messages import Health, Message, MessageError, Reply
+
+Status = Literal["ok", "degraded", "failed"]
+S = TypeVar("S", bound="Service")
+LOG_FORMAT = "%(asctime)s.%(msecs)03d %(levelname)-7s %(name)s: %(message)s"
+
+
+@dataclass
+class ServiceConfig:
+    """Settings every service has; services subclass this and add their own sections."""
+
+    bus: BusConfig = field(default_factory=BusConfig)
+    health_hz: float = 1.0
+    log_level: str = "INFO"
+
+
+class Timer:
+    """Calls ``fn()`` at ``hz`` clock-Hz on its own thread; measures rate and call time."""
+
+    def __init__(self, name: str, hz: float, fn: Callable[[], None], service: Service) -> None:
+        self.name = name
+        self.rate = clock.Rate(hz)
+        self.fn = fn
+        self.service = service
+        self.calls = 0
+        self.errors = 0
+        self.last_ms = 0.0
+        self.mean_ms = 0.0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(
+            target=self._run, name=f"{service.name}:{name}", daemon=True
+        )
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            t0 = time.perf_counter()
+            try:
+                self.fn()
+            except Exception:  # noqa: BLE001 - a loop bug is counted, the service lives on
+                self.errors += 1
+                self.service.count(f"{self.name}_errors")
+                self.service.log.exception("timer %s raised", self.name)
+            self.last_ms = (time.perf_counter() - t0) * 1e3
+            self.mean_ms += (self.last_ms - self.mean_ms) * (0.2 if self.calls else 1.0)
+            self.calls += 1
+            self.rate.sleep(self._stop.wait)
+
+    def stop(self) -> None:
+        self._stop.set()
+        if threading.current_thread() is not self._thread and self._thread.is_alive():
+            self._thread.join(timeout=2.0)
+
+
+class Service:
+    """Base of every onboard process; subclasses set ``name`` and ``Config``."""
+
+    name: ClassVar[str] = "service"
+    Config: ClassVar[type[ServiceConfig]] = ServiceConfig
+
+    def __init__(self, bus: Bus, config: ServiceConfig | None = None) -> None:
+        self.bus = bus
+        self.config = config if config is not None else self.Config()
+        self.log = logging.getLogger(f"asv.{self.name}")
+        self.counters: collections.Counter[str] = collections.Counter()
+        self.status: Status = "ok"
+        self.message = ""
+        self._subs: list[Subscription] = []
+        self._timers: list[Timer] = []
+        self._main: Timer | None = None
+        self._started = False
+        self._stopped = threading.Event()
+        self.setup()
+
+    # -- hooks for subclasses ------------------------------------------------
+    def setup(self) -> None:
+        """Declare subscriptions, timers and queryables (called from ``__init__``)."""
+
+    def teardown(self) -> None:
+        """Release resources (called once from ``stop``)."""
+
+    # -- wiring -----------------------------------------------------------------
+    def subscribe(self, topic: str, callback: Callable[..., None], **kw: Any) -> Subscription:
+        sub = self.bus.subscribe(topic, callback, **kw)
+        self._subs.append(sub)
+        return sub
+
+    def publish(self, topic: str, msg: Message) -> None:
+        self.bus.publish(topic, msg)
+        self.counters[f"{topic}.published"] += 1
+
+    def serve(self, topic: str, handler: Callable[[Any], Reply], **kw: Any) -> None:
+        self.bus.serve(topic, handler, **kw)
+
+    def timer(self, hz: float, fn: Callable[[], None], name: str = "", main: bool = False) -> Timer:
+        """A timer at ``hz`` clock-Hz; the first (or ``main=True``) one is reported in health."""
+        t = Timer(name or getattr(fn, "__name__", "timer"), hz, fn, self)
+        self._timers.append(t)
+        if main or self._main is None:
+            self._main = t
+        if self._started:
+            t.start()
+        return t
+
+    def count(self, key: str, n: int = 1) -> None:
+        self.counters[key] += n
+
+    def set_status(self, status: Status, message: str = "") -> None:
+        if (status, message) != (self.status, self.message) and status != "ok":
+            self.log.warning("status %s: %s", status, message)
+        self.status, self.message = status, message
+
+    # -- health -------------------------------------------------------------------
+    def health(self) -> Health:
+        """The heartbeat message: status, loop rate, counters, loop latency."""
+        counters: dict[str, int] = {k: int(v) for k, v in self.counters.items() if v >= 0}
+        counters["pid"] = os.getpid()
+        for s in self._subs:
+            counters[f"{s.topic}.received"] = s.stats.received
+            counters[f"{s.topic}.dropped_bad"] = s.stats.dropped_bad
+            if s.stats.superseded:
+                counters[f"{s.topic}.superseded"] = s.stats.superseded
+            if s.stats.callback_errors:
+                counters[f"{s.topic}.callback_errors"] = s.stats.callback_errors
+        main = self._main
+        return Health(
+            status=self.status,
+            message=self.message,
+            loop_hz=float(main.rate.achieved_hz) if main else 0.0,
+            counters=counters,
+            latency_ms=float(main.mean_ms) if main else 0.0,
+        )
+
+    def _beat(self) -> None:
+        self.bus.publish(f"health/{self.name}", self.health())
+
+    # -- lifecycle ----------------------------------------------------------------
+    def start(self) -> None:
+        """Start the timers and the heartbeat."""
+        if self._started:
+            return
+        self._started = True
+        hb = Timer("health", self.config.health_hz, self._beat, self)
+        self._timers.append(hb)
+        for t in self._timers:
+            t.start()
+
+    def stop(self) -> None:
+        """Stop timers and subscriptions, then ``teardown`` (idempotent)."""
+        if self._stopped.is_set():
+            return
+        self._stopped.set()
+        for t in self._timers:
+            t.stop()
+        for s in self._subs:
+            s.close()
+        try:
+            self.teardown()
+        except Exception:  # noqa: BLE001
+            self.log.exception("teardown failed")
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Block until ``stop()``; True when stopped."""
+        return self._stopped.wait(timeout)
+
+    def run_forever(self) -> None:
+        """Start, then block until SIGINT/SIGTERM; stop cleanly."""
+
+        def on_signal(signum: int, _frame: object) -> None:
+            self.log.info("received %s, stopping", signal.Signals(signum).name)
+            self._stopped.set()
+
+        signal.signal(signal.SIGINT, on_signal)
+        signal.signal(signal.SIGTERM, on_signal)
+        self.start()
+        self.log.info("running (vehicle %s, %s)", self.bus.vehicle, self.bus.config.mode)
+        while not self._stopped.wait(0.5):
+            pass
+        self._stopped.clear()
+        self.stop()
+
+
+def setup_logging(name: str, level: str = "INFO") -> None:
+    """Log lines with time, level, service name; clock time appended when scaled."""
+    fmt = LOG_FORMAT
+    if clock.scale() != 1.0:
+        fmt = fmt.replace("%(name)s", f"%(name)s[x{clock.scale():g}]")
+    logging.basicConfig(
+        level=level.upper(), format=fmt, datefmt="%H:%M:%S", stream=sys.stderr, force=True
+    )
+    logging.getLogger("asv").info("%s: logging at %s", name, level.upper())
+
+
+def service_argparser(name: str, description: str | None = None) -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog=f"asv run {name}", description=description)
+    ap.add_argument("--config", type=Path, default=None, help="TOML file overriding defaults")
+    ap.add_argument("--vehicle", default="", help="vehicle id (default $ASV_VEHICLE or heron)")
+    ap.add_argument(
+        "--connect",
+        action="append",
+        default=None,
+        help="Zenoh endpoint to connect to (repeatable; default the local router)",
+    )
+    ap.add_argument("--log-level", default=None, help="DEBUG, INFO, WARNING, ...")
+    return ap
+
+
+def run_service(
+    cls: type[Service],
+    argv: list[str] | None = None,
+    argparser: argparse.ArgumentParser | None = None,
+    overrides: Callable[[argparse.Namespace], dict[str, Any]] | None = None,
+) -> int:
+    """The process entry point of a service: config, clock, bus, run until a signal.
+
+    ``argparser`` may add service flags; ``overrides(args)`` turns them into a
+    config override dict (applied over the TOML file). Returns a process exit
+    code: 0 after a clean stop, 2 on a refused config or clock environment
+    (with the reason on stderr), 1 when the bus cannot open.
+    """
+    ap = argparser or service_argparser(
+        cls.name, (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else None
+    )
+    args = ap.parse_args(argv)
+    ov: dict[str, Any] = overrides(args) if overrides else {}
+    bus_ov = dict(ov.get("bus", {}))
+    if args.vehicle:
+        bus_ov["vehicle"] = args.vehicle
+    if args.connect:
+        bus_ov["connect"] = args.connect
+    if bus_ov:
+        ov["bus"] = bus_ov
+    if args.log_level:
+        ov["log_level"] = args.log_level
+    try:
+        clock.configure()
+        cfg = load(cls.Config, args.config, ov)
+    except (clock.ClockError, ConfigError) as e:
+        print(f"asv run {cls.name}: {e}", file=sys.stderr)
+        return 2
+    setup_logging(cls.name, cfg.log_level)
+    logging.getLogger("asv").debug("config %s", dataclasses.asdict(cfg))
+    try:
+        bus = Bus(cfg.bus)
+    except BusError as e:
+        print(f"asv run {cls.name}: {e}", file=sys.stderr)
+        return 1
+    try:
+        svc = cls(bus, cfg)
+        svc.run_forever()
+    except (MessageError, BusError, ConfigError) as e:
+        logging.getLogger(f"asv.{cls.name}").error("fatal: %s", e)
+        return 1
+    finally:
+        bus.close()
+    return 0

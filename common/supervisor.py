@@ -1,0 +1,299 @@
+"""``asv up --stack FILE``: start a stack's processes as supervised children.
+
+A stack file is TOML (documented in ``docs/architecture.md``, example in
+``common/stacks/local.toml``)::
+
+    [stack]
+    vehicle = "heron"                   # ASV_VEHICLE for every child
+    router = "tcp/127.0.0.1:7447"       # the router listens here, children connect here
+    start_router = true                 # start `asv run router` first
+    time_scale = 1.0                    # ASV_TIME_SCALE; ASV_EPOCH is set for all
+    backoff_s = 0.5                     # first restart delay, doubled per quick crash
+    backoff_max_s = 30.0
+    stable_s = 10.0                     # a child up this long resets its backoff
+
+    [env]                               # extra environment for every child
+    OMP_NUM_THREADS = "1"
+
+    [[process]]
+    name = "planner"                    # unique, used in logs
+    run = "planner"                     # `asv run planner` ... or:
+    # cmd = ["python", "-m", "x"]       # any command instead of `run`
+    config = "planner.toml"             # --config, relative to the stack file
+    args = []                           # extra arguments
+    env = {}                            # extra environment for this child
+    host = "atom"                       # started only by `asv up --host atom` (or no --host)
+    restart = "always"                  # always | on-failure | never
+
+Children run in their own process group, their output is prefixed with their
+name, a child that exits is restarted with exponential backoff, and SIGINT or
+SIGTERM stops them all (SIGTERM, then SIGKILL after ``stop_timeout_s``).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Literal
+
+from common import clock
+from common.bus import DEFAULT_ROUTER, DEFAULT_VEHICLE, ENV_CONNECT, ENV_VEHICLE
+from common.config import ConfigError, from_dict, read_toml
+
+log = logging.getLogger("asv.supervisor")
+
+Restart = Literal["always", "on-failure", "never"]
+
+
+@dataclass
+class ProcessSpec:
+    """One child of a stack."""
+
+    name: str
+    run: str = ""
+    cmd: list[str] = field(default_factory=list)
+    config: str = ""
+    args: list[str] = field(default_factory=list)
+    env: dict[str, str] = field(default_factory=dict)
+    host: str = ""
+    restart: Restart = "always"
+
+    def __post_init__(self) -> None:
+        if bool(self.run) == bool(self.cmd):
+            raise ValueError(f"process {self.name!r}: give exactly one of run or cmd")
+
+
+@dataclass
+class StackSection:
+    vehicle: str = DEFAULT_VEHICLE
+    router: str = DEFAULT_ROUTER
+    start_router: bool = True
+    time_scale: float = 1.0
+    backoff_s: float = 0.5
+    backoff_max_s: float = 30.0
+    stable_s: float = 10.0
+    stop_timeout_s: float = 5.0
+
+
+@dataclass
+class Stack:
+    """A parsed stack file; ``base`` is the folder relative paths are resolved against."""
+
+    stack: StackSection = field(default_factory=StackSection)
+    env: dict[str, str] = field(default_factory=dict)
+    process: list[ProcessSpec] = field(default_factory=list)
+    base: Path = Path(".")
+
+    def __post_init__(self) -> None:
+        names = [p.name for p in self.process]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ValueError(f"duplicate process names {dup}")
+        if "router" in names and self.stack.start_router:
+            raise ValueError("a process is named 'router' while start_router = true")
+        if self.stack.time_scale <= 0:
+            raise ValueError(f"stack.time_scale must be > 0, got {self.stack.time_scale}")
+
+
+def load_stack(path: str | Path) -> Stack:
+    """Read and validate a stack TOML; ``ConfigError`` names what is wrong."""
+    p = Path(path)
+    data = read_toml(p)
+    try:
+        st = from_dict(Stack, data)
+    except ConfigError as e:
+        raise ConfigError(f"stack file {p}: {e}") from e
+    st.base = p.resolve().parent
+    for proc in st.process:
+        if proc.config and not (st.base / proc.config).is_file():
+            raise ConfigError(
+                f"stack file {p}: process {proc.name!r} config "
+                f"{st.base / proc.config} does not exist"
+            )
+    return st
+
+
+def asv_command(*args: str) -> list[str]:
+    """The command line of ``asv ARGS`` with this interpreter (works without PATH)."""
+    return [sys.executable, "-m", "common.cli", *args]
+
+
+class Child:
+    """A supervised child process with its restart bookkeeping."""
+
+    def __init__(self, spec: ProcessSpec, argv: list[str], env: dict[str, str]) -> None:
+        self.spec = spec
+        self.argv = argv
+        self.env = env
+        self.proc: subprocess.Popen[bytes] | None = None
+        self.started_at = 0.0
+        self.restarts = 0
+        self.quick_failures = 0
+        self.next_start = 0.0
+        self.done = False
+
+    @property
+    def pid(self) -> int | None:
+        return self.proc.pid if self.proc else None
+
+    def start(self) -> None:
+        self.proc = subprocess.Popen(
+            self.argv,
+            env=self.env,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
+        self.started_at = time.monotonic()
+        threading.Thread(
+            target=_relay, args=(self.spec.name, self.proc.stdout), daemon=True
+        ).start()
+        log.info("started %s (pid %d): %s", self.spec.name, self.proc.pid, " ".join(self.argv))
+
+    def signal(self, sig: int) -> None:
+        if self.proc and self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, sig)
+            except ProcessLookupError:
+                pass
+
+
+def _relay(name: str, stream: IO[bytes] | None) -> None:
+    """Copy a child's output to ours, each line prefixed with its name."""
+    if stream is None:
+        return
+    out = sys.stderr
+    for line in iter(stream.readline, b""):
+        out.write(f"[{name}] {line.decode(errors='replace')}")
+        out.flush()
+
+
+class Supervisor:
+    """Starts a stack's children, restarts them with backoff, stops them all."""
+
+    def __init__(self, stack: Stack, host: str = "", epoch: float | None = None) -> None:
+        self.stack = stack
+        s = stack.stack
+        env = dict(os.environ)
+        env.update(stack.env)
+        env_epoch = os.environ.get(clock.ENV_EPOCH)
+        self.epoch = epoch if epoch is not None else float(env_epoch or time.time())
+        env[clock.ENV_EPOCH] = repr(self.epoch)
+        env[clock.ENV_SCALE] = repr(float(s.time_scale))
+        env[ENV_VEHICLE] = s.vehicle
+        env[ENV_CONNECT] = s.router
+        env.setdefault("PYTHONUNBUFFERED", "1")
+        self.children: list[Child] = []
+        if s.start_router:
+            spec = ProcessSpec(name="router", run="router")
+            self.children.append(
+                Child(spec, asv_command("run", "router", "--listen", s.router), env)
+            )
+        for p in stack.process:
+            if host and p.host and p.host != host:
+                continue
+            argv = list(p.cmd) if p.cmd else asv_command("run", p.run)
+            if p.config:
+                argv += ["--config", str(stack.base / p.config)]
+            argv += p.args
+            self.children.append(Child(p, argv, {**env, **p.env}))
+        self._stop = threading.Event()
+
+    def child(self, name: str) -> Child:
+        return next(c for c in self.children if c.spec.name == name)
+
+    def start(self) -> None:
+        for c in self.children:
+            c.start()
+            if c.spec.name == "router" and c.spec.run == "router":
+                time.sleep(0.3)  # let the router listen before clients connect
+
+    def poll(self) -> None:
+        """Reap exited children and (re)start the due ones; call periodically."""
+        s = self.stack.stack
+        now = time.monotonic()
+        for c in self.children:
+            if c.done or c.proc is None:
+                continue
+            rc = c.proc.poll()
+            if rc is None:
+                if now - c.started_at >= s.stable_s:
+                    c.quick_failures = 0
+                continue
+            if c.next_start == 0.0:
+                up = now - c.started_at
+                restart = c.spec.restart == "always" or (c.spec.restart == "on-failure" and rc != 0)
+                if not restart:
+                    log.warning(
+                        "%s exited with %s; not restarted (restart=%s)",
+                        c.spec.name,
+                        rc,
+                        c.spec.restart,
+                    )
+                    c.done = True
+                    continue
+                c.quick_failures = c.quick_failures + 1 if up < s.stable_s else 1
+                delay = min(s.backoff_max_s, s.backoff_s * 2 ** (c.quick_failures - 1))
+                c.next_start = now + delay
+                log.warning(
+                    "%s exited with %s after %.1f s; restarting in %.1f s",
+                    c.spec.name,
+                    rc,
+                    up,
+                    delay,
+                )
+            elif now >= c.next_start:
+                c.next_start = 0.0
+                c.restarts += 1
+                c.start()
+
+    def stop(self) -> None:
+        """SIGTERM every child (router last), SIGKILL what is left after the timeout."""
+        self._stop.set()
+        order = [c for c in self.children if c.spec.name != "router"]
+        order += [c for c in self.children if c.spec.name == "router"]
+        for c in order:
+            c.signal(signal.SIGTERM)
+        deadline = time.monotonic() + self.stack.stack.stop_timeout_s
+        for c in order:
+            if c.proc is None:
+                continue
+            try:
+                c.proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                log.warning("%s did not stop in time; killing", c.spec.name)
+                c.signal(signal.SIGKILL)
+                c.proc.wait(timeout=5)
+        log.info("all children stopped")
+
+    def request_stop(self) -> None:
+        """Ask ``run`` to stop the stack (thread-safe)."""
+        self._stop.set()
+
+    def run(self, duration: float | None = None) -> int:
+        """Start, supervise until SIGINT/SIGTERM (or ``duration`` s), stop all. Returns 0."""
+
+        def on_signal(signum: int, _frame: object) -> None:
+            log.info("received %s; stopping the stack", signal.Signals(signum).name)
+            self._stop.set()
+
+        signal.signal(signal.SIGINT, on_signal)
+        signal.signal(signal.SIGTERM, on_signal)
+        self.start()
+        t_end = None if duration is None else time.monotonic() + duration
+        try:
+            while not self._stop.wait(0.2):
+                self.poll()
+                if t_end is not None and time.monotonic() >= t_end:
+                    break
+        finally:
+            self.stop()
+        return 0

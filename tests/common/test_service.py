@@ -1,0 +1,140 @@
+"""Service runtime driven through a shared memory bus: timers, heartbeat, faults."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import pytest
+from helpers import wait_for
+
+from common import clock
+from common.bus import Bus
+from common.config import ConfigError, load
+from common.messages import ControlCmd, Health, Odom
+from common.service import Service, ServiceConfig
+
+
+@dataclass
+class EchoParams:
+    gain: float = 2.0
+
+
+@dataclass
+class EchoConfig(ServiceConfig):
+    echo: EchoParams = field(default_factory=EchoParams)
+
+
+class Echo(Service):
+    """Publishes control/cmd with v = gain * latest odom x, at 20 Hz."""
+
+    name = "echo"
+    Config = EchoConfig
+
+    def setup(self) -> None:
+        self.last: Odom | None = None
+        self.subscribe("nav/odom", self.on_odom)
+        self.timer(20.0, self.step)
+
+    def on_odom(self, m: Odom) -> None:
+        self.last = m
+
+    def step(self) -> None:
+        if self.last is None:
+            self.set_status("degraded", "no odom yet")
+            return
+        self.set_status("ok")
+        self.publish("control/cmd", ControlCmd(v=self.config.echo.gain * self.last.x, omega=0.0))
+
+
+class Crashy(Service):
+    name = "crashy"
+
+    def setup(self) -> None:
+        self.n = 0
+        self.timer(50.0, self.step)
+
+    def step(self) -> None:
+        self.n += 1
+        if self.n % 2:
+            raise ValueError("every other call fails")
+
+
+def odom(x: float) -> Odom:
+    return Odom(lat=0.0, lon=0.0, x=x, y=0.0, yaw=0.0, v=0.0, omega=0.0, fix_ok=True, hdop=1.0)
+
+
+def test_nodes_share_a_memory_bus(memory_bus: Bus) -> None:
+    cmds: list[ControlCmd] = []
+    beats: list[Health] = []
+    memory_bus.subscribe("control/cmd", cmds.append)
+    memory_bus.subscribe("health/echo", beats.append)
+    node = Echo(memory_bus, EchoConfig(echo=EchoParams(gain=3.0)))
+    node.start()
+    try:
+        assert wait_for(lambda: beats, timeout=3)
+        assert beats[0].status == "degraded" and "odom" in beats[0].message
+        memory_bus.publish("nav/odom", odom(2.0))
+        assert wait_for(lambda: cmds, timeout=3)
+        assert cmds[-1].v == pytest.approx(6.0)
+        n = len(beats)
+        assert wait_for(lambda: len(beats) > n and beats[-1].status == "ok", timeout=3)
+        h = beats[-1]
+        assert h.counters["nav/odom.received"] == 1
+        assert h.counters["control/cmd.published"] >= 1
+        assert 5.0 < h.loop_hz < 30.0  # 20 Hz nominal, loose on a loaded CI machine
+    finally:
+        node.stop()
+
+
+def test_heartbeat_rate_is_about_one_hertz(memory_bus: Bus) -> None:
+    beats: list[float] = []
+    memory_bus.subscribe("health/echo", lambda h: beats.append(clock.monotonic()))
+    node = Echo(memory_bus)
+    node.start()
+    try:
+        assert wait_for(lambda: len(beats) >= 4, timeout=6)
+    finally:
+        node.stop()
+    periods = [b - a for a, b in zip(beats, beats[1:], strict=False)]
+    assert all(0.5 < p < 1.6 for p in periods), periods
+
+
+def test_timer_exceptions_are_counted_and_survived(memory_bus: Bus) -> None:
+    node = Crashy(memory_bus)
+    node.start()
+    try:
+        assert wait_for(lambda: node.n >= 10, timeout=3)
+        h = node.health()
+        assert h.counters["step_errors"] >= 4
+        assert h.counters["step_errors"] <= (node.n + 1) // 2
+    finally:
+        node.stop()
+    n = node.n
+    import time
+
+    time.sleep(0.2)
+    assert node.n == n, "timer kept running after stop"
+
+
+def test_stop_is_idempotent_and_unsubscribes(memory_bus: Bus) -> None:
+    node = Echo(memory_bus)
+    node.start()
+    node.stop()
+    node.stop()
+    memory_bus.publish("nav/odom", odom(1.0))
+    import time
+
+    time.sleep(0.2)
+    assert node.last is None
+    assert node.wait(0)
+
+
+def test_config_from_toml(tmp_path) -> None:  # noqa: ANN001
+    p = tmp_path / "echo.toml"
+    p.write_text('health_hz = 2.0\n[echo]\ngain = 0.5\n[bus]\nvehicle = "boat2"\n')
+    cfg = load(EchoConfig, p)
+    assert cfg.echo.gain == 0.5 and cfg.health_hz == 2.0 and cfg.bus.vehicle == "boat2"
+    assert cfg.bus.mode == "client"  # untouched defaults survive a partial section
+    p.write_text("[echo]\ngian = 0.5\n")
+    with pytest.raises(ConfigError, match="gian"):
+        load(EchoConfig, p)

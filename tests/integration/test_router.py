@@ -1,0 +1,156 @@
+"""Two separate processes exchange messages and a query through a real router on loopback."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+
+from helpers import ROOT, child_env, wait_for
+
+from common.bus import Bus, BusConfig
+from common.messages import ControlCmd, Odom, ReplanRequest
+
+
+def odom(x: float) -> Odom:
+    return Odom(lat=0.0, lon=0.0, x=x, y=0.0, yaw=0.0, v=0.0, omega=0.0, fix_ok=True, hdop=1.0)
+
+
+def test_two_processes_through_router(router: str, vehicle: str, client_bus: Bus) -> None:
+    peer = subprocess.Popen(
+        [sys.executable, str(ROOT / "tests/fixtures/peer.py"), router, vehicle, "20"],
+        env=child_env(),
+        stdout=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
+    try:
+        assert peer.stdout is not None and peer.stdout.readline().strip() == "ready"
+        cmds: list[ControlCmd] = []
+        client_bus.subscribe("control/cmd", cmds.append)
+        # Discovery through the router takes a moment: retry the query until it answers.
+        reply = wait_for(
+            lambda: (
+                (
+                    r := client_bus.query(
+                        "planner/replan", ReplanRequest(reason="please"), timeout=0.5
+                    )
+                ).ok
+                and r
+            ),
+            timeout=10,
+        )
+        assert reply and reply.ok
+        refused = client_bus.query("planner/replan", ReplanRequest(reason="boredom"))
+        assert not refused.ok and "boredom" in (refused.error or "")
+        for i in range(50):
+            client_bus.publish("nav/odom", odom(float(i)))
+        assert wait_for(lambda: len(cmds) >= 50, timeout=10), len(cmds)
+        assert [c.v for c in cmds[:50]] == [float(i) for i in range(50)]
+    finally:
+        peer.terminate()
+        peer.wait(timeout=10)
+
+
+def test_vehicles_do_not_cross_talk(router: str, vehicle: str) -> None:
+    a = Bus(BusConfig(mode="client", connect=[router], vehicle=vehicle))
+    b = Bus(BusConfig(mode="client", connect=[router], vehicle=vehicle + "x"))
+    try:
+        got_a: list[Odom] = []
+        got_b: list[Odom] = []
+        a.subscribe("nav/odom", got_a.append)
+        b.subscribe("nav/odom", got_b.append)
+        time.sleep(0.5)
+        for i in range(10):
+            a.publish("nav/odom", odom(float(i)))
+        assert wait_for(lambda: len(got_a) == 10, timeout=5)
+        time.sleep(0.3)
+        assert got_b == []
+    finally:
+        a.close()
+        b.close()
+
+
+def test_cli_topic_pub_echo_and_status(router: str, vehicle: str) -> None:
+    env = child_env(ASV_ZENOH_CONNECT=router, ASV_VEHICLE=vehicle)
+    asv = [sys.executable, "-m", "common.cli"]
+    echo = subprocess.Popen(
+        [*asv, "topic", "echo", "control/thrust", "--count", "1", "--timeout", "20"],
+        env=env,
+        stdout=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
+    time.sleep(1.5)
+    pub = subprocess.run(
+        [
+            *asv,
+            "topic",
+            "pub",
+            "control/thrust",
+            '{"left": 0.25, "right": -0.5}',
+            "--count",
+            "5",
+            "--rate",
+            "5",
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=30,
+        cwd=ROOT,
+    )
+    assert pub.returncode == 0, pub.stderr
+    out, _ = echo.communicate(timeout=30)
+    line = json.loads(out.strip().splitlines()[0])
+    assert line["topic"] == "control/thrust"
+    assert (line["left"], line["right"]) == (0.25, -0.5)
+
+    bad = subprocess.run(
+        [*asv, "topic", "pub", "control/thrust", '{"left": 3, "right": 0}'],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=30,
+        cwd=ROOT,
+    )
+    assert bad.returncode == 2 and "left" in bad.stderr
+
+    # The router itself heartbeats: `asv status --once` lists it.
+    st = subprocess.run(
+        [*asv, "status", "--once", "2.5"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=30,
+        cwd=ROOT,
+    )
+    assert st.returncode == 0, st.stderr
+    assert "router" in st.stdout and "ok" in st.stdout
+
+
+def test_run_unknown_process_is_refused() -> None:
+    r = subprocess.run(
+        [sys.executable, "-m", "common.cli", "run", "teleporter"],
+        capture_output=True,
+        text=True,
+        timeout=30,
+        cwd=ROOT,
+        env=child_env(),
+    )
+    assert r.returncode == 2 and "teleporter" in r.stderr and "router" in r.stderr
+
+
+def test_run_refuses_bad_config(tmp_path) -> None:  # noqa: ANN001
+    cfg = tmp_path / "router.toml"
+    cfg.write_text("[bus]\nmdoe = 'router'\n")
+    r = subprocess.run(
+        [sys.executable, "-m", "common.cli", "run", "router", "--config", str(cfg)],
+        capture_output=True,
+        text=True,
+        timeout=30,
+        cwd=ROOT,
+        env=child_env(),
+    )
+    assert r.returncode == 2 and "mdoe" in r.stderr

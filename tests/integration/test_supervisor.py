@@ -1,0 +1,202 @@
+"""`asv up`: children restarted after SIGKILL with their heartbeat back; Ctrl-C stops all."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from helpers import ROOT, child_env, free_port, wait_for
+
+from common.bus import Bus, BusConfig
+from common.config import ConfigError
+from common.messages import Health
+from common.supervisor import ProcessSpec, Stack, StackSection, Supervisor, load_stack
+
+
+def write_stack(tmp_path: Path, vehicle: str, port: int, extra: str = "") -> Path:
+    p = tmp_path / "stack.toml"
+    p.write_text(f"""
+[stack]
+vehicle = "{vehicle}"
+router = "tcp/127.0.0.1:{port}"
+backoff_s = 0.2
+stable_s = 2.0
+
+[env]
+ASV_TEST_MARK = "1"
+
+[[process]]
+name = "ticker"
+cmd = ["{sys.executable}", "{ROOT / "tests/fixtures/ticker.py"}"]
+{extra}
+""")
+    return p
+
+
+def alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # A zombie still "exists"; check its state.
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def test_restart_after_sigkill_and_ctrl_c_stops_all(tmp_path: Path, vehicle: str) -> None:
+    port = free_port()
+    stack = write_stack(tmp_path, vehicle, port)
+    sup = subprocess.Popen(
+        [sys.executable, "-m", "common.cli", "up", "--stack", str(stack)],
+        env=child_env(),
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    bus = None
+    try:
+        time.sleep(0.5)
+        bus = Bus(BusConfig(mode="client", connect=[f"tcp/127.0.0.1:{port}"], vehicle=vehicle))
+        beats: list[Health] = []
+        routers: list[Health] = []
+        bus.subscribe("health/ticker", beats.append)
+        bus.subscribe("health/router", routers.append)
+        assert wait_for(lambda: beats and routers, timeout=15), "no heartbeats from the stack"
+        pid1 = beats[-1].counters["pid"]
+        router_pid = routers[-1].counters["pid"]
+        assert alive(pid1)
+        os.kill(pid1, signal.SIGKILL)
+        assert wait_for(lambda: beats[-1].counters["pid"] != pid1, timeout=15), (
+            "heartbeat did not return after SIGKILL"
+        )
+        pid2 = beats[-1].counters["pid"]
+        assert alive(pid2) and not alive(pid1)
+        n = len(beats)
+        assert wait_for(lambda: len(beats) >= n + 2, timeout=5)  # it keeps beating
+        sup.send_signal(signal.SIGINT)
+        rc = sup.wait(timeout=20)
+        assert rc == 0
+        assert wait_for(lambda: not alive(pid2) and not alive(router_pid), timeout=5)
+    finally:
+        if bus is not None:
+            bus.close()
+        if sup.poll() is None:
+            sup.kill()
+            sup.wait()
+    err = sup.stderr.read() if sup.stderr else ""
+    assert "[ticker]" in err and "restarting" in err
+
+
+def test_backoff_grows_for_a_crash_loop(tmp_path: Path) -> None:
+    """A child that dies at once is restarted with doubling delays, capped."""
+    stack = Stack(
+        stack=StackSection(start_router=False, backoff_s=0.1, backoff_max_s=0.4, stable_s=5.0),
+        process=[ProcessSpec(name="dies", cmd=[sys.executable, "-c", "raise SystemExit(3)"])],
+    )
+    sup = Supervisor(stack)
+    sup.start()
+    starts: list[float] = []
+    c = sup.child("dies")
+    t_end = time.monotonic() + 3.0
+    last = c.restarts
+    starts.append(time.monotonic())
+    try:
+        while time.monotonic() < t_end:
+            sup.poll()
+            if c.restarts != last:
+                last = c.restarts
+                starts.append(time.monotonic())
+            time.sleep(0.01)
+    finally:
+        sup.stop()
+    gaps = [b - a for a, b in zip(starts, starts[1:], strict=False)]
+    assert len(gaps) >= 4, gaps
+    assert gaps[0] < gaps[2]  # 0.1 → 0.4
+    assert max(gaps) < 0.4 + 0.4  # capped at backoff_max_s (+ process start time)
+
+
+def test_restart_never_and_on_failure(tmp_path: Path) -> None:
+    stack = Stack(
+        stack=StackSection(start_router=False, backoff_s=0.05),
+        process=[
+            ProcessSpec(name="ok", cmd=[sys.executable, "-c", "pass"], restart="on-failure"),
+            ProcessSpec(
+                name="bad", cmd=[sys.executable, "-c", "raise SystemExit(1)"], restart="never"
+            ),
+        ],
+    )
+    sup = Supervisor(stack)
+    sup.start()
+    try:
+        assert wait_for(lambda: (sup.poll(), all(c.done for c in sup.children))[1], timeout=5)
+    finally:
+        sup.stop()
+    assert all(c.restarts == 0 for c in sup.children)
+
+
+def test_children_get_epoch_scale_and_vehicle(tmp_path: Path) -> None:
+    out = tmp_path / "env.txt"
+    code = (
+        f"import os;open({str(out)!r},'w').write(' '.join(os.environ[k] for k in "
+        "('ASV_EPOCH','ASV_TIME_SCALE','ASV_VEHICLE','ASV_ZENOH_CONNECT','MARK')))"
+    )
+    stack = Stack(
+        stack=StackSection(start_router=False, time_scale=4.0, vehicle="v9"),
+        env={"MARK": "m"},
+        process=[ProcessSpec(name="envdump", cmd=[sys.executable, "-c", code], restart="never")],
+    )
+    sup = Supervisor(stack, epoch=1234.5)
+    sup.start()
+    try:
+        assert wait_for(lambda: out.exists() and out.read_text(), timeout=5)
+    finally:
+        sup.stop()
+    epoch, scale, veh, connect, mark = out.read_text().split()
+    assert float(epoch) == 1234.5 and float(scale) == 4.0 and veh == "v9" and mark == "m"
+    assert connect == "tcp/127.0.0.1:7447"
+
+
+def test_host_filter(tmp_path: Path) -> None:
+    stack = Stack(
+        stack=StackSection(start_router=False),
+        process=[
+            ProcessSpec(name="a", cmd=["true"], host="atom"),
+            ProcessSpec(name="j", cmd=["true"], host="jetson"),
+            ProcessSpec(name="any", cmd=["true"]),
+        ],
+    )
+    assert [c.spec.name for c in Supervisor(stack, host="jetson").children] == ["j", "any"]
+    assert len(Supervisor(stack).children) == 3
+
+
+@pytest.mark.parametrize(
+    "body, needle",
+    [
+        ('[[process]]\nname = "x"\n', "exactly one of run or cmd"),
+        ('[[process]]\nname = "x"\nrun = "planner"\ncmd = ["true"]\n', "exactly one of run or cmd"),
+        ('[[process]]\nname = "x"\nrun = "planner"\nrestart = "sometimes"\n', "restart"),
+        ('[[process]]\nname = "x"\nrun = "a"\n[[process]]\nname = "x"\nrun = "b"\n', "duplicate"),
+        ('[stack]\nrouterr = "tcp/127.0.0.1:1"\n', "routerr"),
+        ("[stack]\ntime_scale = -1.0\n", "time_scale"),
+        ('[[process]]\nname = "x"\nrun = "planner"\nconfig = "missing.toml"\n', "missing.toml"),
+        ("[stack\n", "not valid TOML"),
+    ],
+)
+def test_bad_stack_files_are_refused(tmp_path: Path, body: str, needle: str) -> None:
+    p = tmp_path / "s.toml"
+    p.write_text(body)
+    with pytest.raises(ConfigError, match=needle.replace("[", r"\[")):
+        load_stack(p)
+
+
+def test_bundled_stack_loads() -> None:
+    st = load_stack(ROOT / "common/stacks/local.toml")
+    assert st.stack.router.startswith("tcp/127.0.0.1:")
