@@ -34,8 +34,8 @@ keys (``sent``/``received``, the latency phase's own counts, ``send_msgs_per_s``
 ``tput_latency_ms_p50`` = queueing latency under flat-out load, and ``encode_us`` /
 ``decode_us``: the in-process cost of ``ExecutorEvent.encode``/``decode`` at that size,
 timed in the sender / receiver after the phases, to locate the bottleneck); logs on stderr.
-Targets (reported, not asserted): 1 kB p50 < 1 ms,
->= 5,000 msg/s received, loss 0 with reliable QoS.
+Targets (reported, not asserted): 1 kB p50 < 1 ms, >= 5,000 msg/s received, loss 0 with
+reliable QoS.
 """
 
 from __future__ import annotations
@@ -265,7 +265,7 @@ class Child:
         assert stream is not None
         for line in stream:
             if line.startswith(TAG):
-                self._lines.put(line[len(TAG):])
+                self._lines.put(line[len(TAG) :])
             elif line.strip():
                 sys.stderr.write(f"[{self.name} stdout] {line}")
         self._lines.put(None)
@@ -348,8 +348,10 @@ def warm_up(rx: Child, tx: Child, timeout: float = 15.0) -> float:
     t0 = time.monotonic()
     rx.call({"cmd": "arm", "phase": "warm"}, 5.0)
     while time.monotonic() - t0 < timeout:
-        tx.call({"cmd": "send", "phase": "warm", "size": 16, "count": 5, "rate": 100.0,
-                 "max_s": 1.0}, 5.0)
+        tx.call(
+            {"cmd": "send", "phase": "warm", "size": 16, "count": 5, "rate": 100.0, "max_s": 1.0},
+            5.0,
+        )
         if rx.call({"cmd": "count"}, 5.0)["count"] > 0:
             return time.monotonic() - t0
         time.sleep(0.1)
@@ -362,8 +364,7 @@ def run_phase(
     """Arm the receiver, send, drain; return (sender reply, receiver report)."""
     rx.call({"cmd": "arm", "phase": phase}, 5.0)
     sent = tx.call(
-        {"cmd": "send", "phase": phase, "size": size, "count": count, "rate": rate,
-         "max_s": max_s},
+        {"cmd": "send", "phase": phase, "size": size, "count": count, "rate": rate, "max_s": max_s},
         timeout=max_s + count / max(rate, 1.0) + 30.0 if rate else max_s + 30.0,
     )
     t_end = time.monotonic()
@@ -379,8 +380,9 @@ def run_phase(
             log.warning("%s: drain stalled at %d/%d", phase, n, sent["sent"])
             break
         if now - t_end > DRAIN_MAX_S:
-            log.warning("%s: drain gave up after %g s at %d/%d", phase, DRAIN_MAX_S, n,
-                        sent["sent"])
+            log.warning(
+                "%s: drain gave up after %g s at %d/%d", phase, DRAIN_MAX_S, n, sent["sent"]
+            )
             break
         time.sleep(0.05)
     sent["drain_s"] = time.monotonic() - t_end
@@ -428,8 +430,11 @@ def _round(x: float | None, nd: int = 3) -> float | None:
 
 
 def main_parent() -> int:
-    logging.basicConfig(level=logging.INFO, stream=sys.stderr,
-                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    logging.basicConfig(
+        level=logging.INFO,
+        stream=sys.stderr,
+        format="%(asctime)s %(name)s %(levelname)s %(message)s",
+    )
     t_start = time.monotonic()
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
@@ -455,35 +460,63 @@ def main_parent() -> int:
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # so that finally cleans up
     try:
         log.info("router on %s, vehicle %s", endpoint, vehicle)
-        router_argv = [sys.executable, "-m", "common.router", "--listen", endpoint,
-                       "--vehicle", vehicle]
-        router = subprocess.Popen(router_argv, cwd=ROOT, env=env, stdin=subprocess.DEVNULL,
-                                  stdout=sys.stderr, preexec_fn=_die_with_parent)
+        router_argv = [
+            sys.executable,
+            "-m",
+            "common.router",
+            "--listen",
+            endpoint,
+            "--vehicle",
+            vehicle,
+        ]
+        router = subprocess.Popen(
+            router_argv,
+            cwd=ROOT,
+            env=env,
+            stdin=subprocess.DEVNULL,
+            stdout=sys.stderr,
+            preexec_fn=_die_with_parent,
+        )
         watchdog.start()
         wait_port(port, router, 20.0)
-        rx = Child("receiver", [*me, "--role", "receiver", "--endpoint", endpoint,
-                                "--vehicle", vehicle], env)
+        rx = Child(
+            "receiver",
+            [*me, "--role", "receiver", "--endpoint", endpoint, "--vehicle", vehicle],
+            env,
+        )
         children.append(rx)
-        tx = Child("sender", [*me, "--role", "sender", "--endpoint", endpoint,
-                              "--vehicle", vehicle], env)
+        tx = Child(
+            "sender", [*me, "--role", "sender", "--endpoint", endpoint, "--vehicle", vehicle], env
+        )
         children.append(tx)
         rx.expect(20.0)
         tx.expect(20.0)
-        log.info("clients up after %.1f s; warm-up took %.2f s",
-                 time.monotonic() - t_start, warm_up(rx, tx))
+        log.info(
+            "clients up after %.1f s; warm-up took %.2f s",
+            time.monotonic() - t_start,
+            warm_up(rx, tx),
+        )
         for size in SIZES:
             t0 = time.monotonic()
             res = bench_size(rx, tx, size)
             results.append(res)
-            log.info("size %d done in %.1f s: p50 %s ms p99 %s ms, %s msg/s, loss %s",
-                     size, time.monotonic() - t0, res["latency_ms_p50"],
-                     res["latency_ms_p99"], res["msgs_per_s"], res["loss"])
+            log.info(
+                "size %d done in %.1f s: p50 %s ms p99 %s ms, %s msg/s, loss %s",
+                size,
+                time.monotonic() - t0,
+                res["latency_ms_p50"],
+                res["latency_ms_p99"],
+                res["msgs_per_s"],
+                res["loss"],
+            )
         one_k = next(r for r in results if r["size_bytes"] == 1024)
         log.info(
             "targets: 1 kB p50 %s ms (< %g) %s; 1 kB %s msg/s (>= %g) %s; loss %s (== 0) %s",
-            one_k["latency_ms_p50"], TARGETS["latency_ms_p50_1k"],
+            one_k["latency_ms_p50"],
+            TARGETS["latency_ms_p50_1k"],
             "MET" if (one_k["latency_ms_p50"] or 1e9) < TARGETS["latency_ms_p50_1k"] else "MISSED",
-            one_k["msgs_per_s"], TARGETS["msgs_per_s"],
+            one_k["msgs_per_s"],
+            TARGETS["msgs_per_s"],
             "MET" if (one_k["msgs_per_s"] or 0) >= TARGETS["msgs_per_s"] else "MISSED",
             [r["loss"] for r in results],
             "MET" if all(r["loss"] == 0 for r in results) else "MISSED",
@@ -515,8 +548,11 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.role is None:
         return main_parent()
-    logging.basicConfig(level=logging.WARNING, stream=sys.stderr,
-                        format=f"%(asctime)s {args.role} %(name)s %(levelname)s %(message)s")
+    logging.basicConfig(
+        level=logging.WARNING,
+        stream=sys.stderr,
+        format=f"%(asctime)s {args.role} %(name)s %(levelname)s %(message)s",
+    )
     if args.role == "receiver":
         return run_receiver(args.endpoint, args.vehicle)
     return run_sender(args.endpoint, args.vehicle)

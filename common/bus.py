@@ -173,6 +173,7 @@ class Subscription:
         self._with_topic = _arity(callback) >= 2
         self._type = msg_type
         self._raw = raw
+        self._exact = "*" not in topic
         if latest_only is None:
             latest_only = msg_type is not None and msg_type.QOS == "sensor"
         self._pending: collections.deque[tuple[str, Any]] = collections.deque(
@@ -185,33 +186,39 @@ class Subscription:
         self._sub = bus._session.declare_subscriber(bus.key(topic), self._on_sample)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
-        """Zenoh's thread: decode, count, hand over. Never raises."""
-        suffix = self.bus.suffix(str(sample.key_expr))
+        """Zenoh's thread: hand the raw sample to the worker. Never raises."""
         try:
-            payload = sample.payload.to_bytes()
-            if self._raw:
-                item: Any = payload
-            else:
-                mtype = self._type or messages.type_for_topic(suffix)
-                if mtype is None:
-                    raise DecodeError("<topic>", f"no message type for key {suffix!r}")
-                item = mtype.decode(payload)
-        except MessageError as e:
-            self.bus._count(self, suffix, "dropped_bad")
-            _badlog.warn(f"{self.bus.vehicle}/{suffix}", f"dropped bad payload: {e}")
-            return
+            suffix = self.topic if self._exact else self.bus.suffix(str(sample.key_expr))
+            item = (suffix, sample.payload.to_bytes())
         except Exception as e:  # noqa: BLE001 - nothing may raise into Zenoh's thread
-            self.bus._count(self, suffix, "dropped_bad")
-            _badlog.warn(f"{self.bus.vehicle}/{suffix}", f"dropped payload: {e!r}")
+            self.stats.dropped_bad += 1
+            _badlog.warn(f"{self.bus.vehicle}/{self.topic}", f"unreadable sample: {e!r}")
             return
-        self.bus._count(self, suffix, "received")
-        if not self._raw:
-            self.bus._cache[suffix] = item
         with self._cv:
             if self._pending.maxlen == 1 and self._pending:
-                self.stats.superseded += 1
-            self._pending.append((suffix, item))
-            self._cv.notify()
+                self.stats.superseded += 1  # latest-value: the older one is never decoded
+            was_empty = not self._pending
+            self._pending.append(item)
+            if was_empty:
+                self._cv.notify()
+
+    def _decode(self, suffix: str, payload: bytes) -> Any:
+        """Decode one payload, counting it; None when it was dropped as bad."""
+        if self._raw:
+            self.stats.received += 1
+            return payload
+        try:
+            mtype = self._type or messages.type_for_topic(suffix)
+            if mtype is None:
+                raise DecodeError("<topic>", f"no message type for key {suffix!r}")
+            msg = mtype.decode(payload)
+        except MessageError as e:
+            self.stats.dropped_bad += 1
+            _badlog.warn(f"{self.bus.vehicle}/{suffix}", f"dropped bad payload: {e}")
+            return None
+        self.stats.received += 1
+        self.bus._cache[suffix] = msg
+        return msg
 
     def _run(self) -> None:
         while True:
@@ -220,15 +227,20 @@ class Subscription:
                     self._cv.wait()
                 if self._closed:
                     return
-                suffix, item = self._pending.popleft()
-            try:
-                if self._with_topic:
-                    self._cb(suffix, item)
-                else:
-                    self._cb(item)
-            except Exception:  # noqa: BLE001 - a callback bug must not kill the subscription
-                self.stats.callback_errors += 1
-                log.exception("callback for %s raised", suffix)
+                batch = list(self._pending)
+                self._pending.clear()
+            for suffix, payload in batch:
+                item = self._decode(suffix, payload)
+                if item is None or self._closed:
+                    continue
+                try:
+                    if self._with_topic:
+                        self._cb(suffix, item)
+                    else:
+                        self._cb(item)
+                except Exception:  # noqa: BLE001 - a callback bug must not kill the subscription
+                    self.stats.callback_errors += 1
+                    log.exception("callback for %s raised", suffix)
 
     def close(self) -> None:
         """Undeclare the subscriber and stop the worker (pending samples are dropped)."""
@@ -293,21 +305,17 @@ class Bus:
         return key[len(self._prefix) :] if key.startswith(self._prefix) else key
 
     # -- counters -------------------------------------------------------------
-    def _count(self, sub: Subscription | None, topic: str, what: str) -> None:
+    def _count(self, topic: str, what: str) -> None:
         with self._lock:
             st = self._stats[topic]
             setattr(st, what, getattr(st, what) + 1)
-        if sub is not None:
-            setattr(sub.stats, what, getattr(sub.stats, what) + 1)
 
     def stats(self) -> dict[str, TopicStats]:
-        """A snapshot of the per-topic counters of everything done through this bus."""
+        """A snapshot of per-topic counters (subscriptions keyed by their topic pattern)."""
         with self._lock:
             snap = {t: TopicStats(**vars(s)) for t, s in self._stats.items()}
         for sub in list(self._subs):
-            snap.setdefault(sub.topic, TopicStats())
-            snap[sub.topic].superseded += sub.stats.superseded
-            snap[sub.topic].callback_errors += sub.stats.callback_errors
+            snap.setdefault(sub.topic, TopicStats()).add(sub.stats)
         return snap
 
     # -- publish / subscribe -------------------------------------------------
@@ -339,13 +347,13 @@ class Bus:
             raise BusError(f"{topic} carries {expected.__name__}, not {type(msg).__name__}")
         payload = msg.encode()
         self.publisher_for(topic, type(msg).QOS).put(payload)
-        self._count(None, topic, "published")
+        self._count(topic, "published")
 
     def publish_raw(self, topic: str, payload: bytes, qos: str = "reliable") -> None:
         """Put raw bytes on a topic (for tools and fault-injection tests)."""
         self._check_open()
         self.publisher_for(topic, qos).put(payload)
-        self._count(None, topic, "published")
+        self._count(topic, "published")
 
     def subscribe(
         self,
@@ -403,11 +411,11 @@ class Bus:
                 raw = query.payload.to_bytes() if query.payload is not None else b""
                 req = rtype.decode(raw)
             except MessageError as e:
-                self._count(None, topic, "dropped_bad")
+                self._count(topic, "dropped_bad")
                 _badlog.warn(f"{self.vehicle}/{topic}", f"bad request: {e}")
                 reply = Reply(ok=False, error=f"bad request: {e}")
             else:
-                self._count(None, topic, "received")
+                self._count(topic, "received")
                 try:
                     reply = handler(req)
                     if not isinstance(reply, Reply):
@@ -430,7 +438,7 @@ class Bus:
         expected = messages.type_for_topic(topic)
         if expected is not None and not isinstance(request, expected):
             raise BusError(f"{topic} takes {expected.__name__}, not {type(request).__name__}")
-        self._count(None, topic, "published")
+        self._count(topic, "published")
         replies = self._session.get(
             self.key(topic),
             payload=request.encode(),
@@ -443,7 +451,7 @@ class Bus:
             try:
                 return Reply.decode(r.ok.payload.to_bytes())
             except MessageError as e:
-                self._count(None, topic, "dropped_bad")
+                self._count(topic, "dropped_bad")
                 return Reply(ok=False, error=f"malformed reply from {topic}: {e}")
         return Reply(ok=False, error=f"no reply on {topic} within {timeout:g} s")
 

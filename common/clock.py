@@ -36,6 +36,12 @@ class ClockConfig:
     scale: float = 1.0
     epoch: float = 0.0
 
+    def __post_init__(self) -> None:
+        if not math.isfinite(self.scale) or self.scale <= 0:
+            raise ClockError(f"clock scale must be a finite number > 0, got {self.scale}")
+        if not math.isfinite(self.epoch) or self.epoch < 0:
+            raise ClockError(f"clock epoch must be finite Unix seconds >= 0, got {self.epoch}")
+
 
 def config_from_env(env: dict[str, str] | os._Environ[str] | None = None) -> ClockConfig:
     """Parse ``ASV_TIME_SCALE`` / ``ASV_EPOCH``; raise ``ClockError`` with the reason."""

@@ -52,7 +52,7 @@ def _coerce(path: str, tp: Any, value: Any) -> Any:
         raise ConfigError(errors[0] if errors else f"{path}: unexpected value {value!r}")
     if origin is typing.Literal:
         allowed = typing.get_args(tp)
-        if value not in allowed:
+        if not any(type(value) is type(a) and value == a for a in allowed):
             raise ConfigError(f"{path}: must be one of {list(allowed)}, got {value!r}")
         return value
     if origin in (list, tuple):
@@ -139,6 +139,10 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         raise ConfigError(f"config file {p} does not exist") from e
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"config file {p} is not valid TOML: {e}") from e
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"config file {p} is not valid TOML: not UTF-8 ({e})") from e
+    except OSError as e:
+        raise ConfigError(f"config file {p} cannot be read: {e}") from e
 
 
 def load(

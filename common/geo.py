@@ -71,6 +71,7 @@ def enu_to_geodetic(
 def wrap_angle(a: ArrayLike) -> NDArray[np.float64] | float:
     """Wrap radians to (-pi, pi]."""
     w = math.pi - np.mod(math.pi - np.asarray(a, float), TAU)
+    w = np.where(w <= -math.pi, w + TAU, w)  # np.mod may round up to exactly TAU
     return float(w) if np.ndim(w) == 0 else w
 
 
@@ -82,6 +83,7 @@ def angle_diff(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64] | float:
 def enu_yaw_to_compass_deg(yaw: ArrayLike) -> NDArray[np.float64] | float:
     """ENU yaw (rad, CCW from east) → compass heading (deg, CW from north) in [0, 360)."""
     h = np.mod(90.0 - np.degrees(np.asarray(yaw, float)), 360.0)
+    h = np.where(h >= 360.0, h - 360.0, h)  # np.mod of a tiny negative rounds to 360
     return float(h) if np.ndim(h) == 0 else h
 
 

@@ -793,8 +793,12 @@ TOPIC_TYPES: dict[str, type[Message]] = {
 }
 
 
+@functools.lru_cache(maxsize=4096)
 def type_for_topic(suffix: str) -> type[Message] | None:
-    """The message type of a key suffix such as "nav/odom" or "health/planner", else None."""
+    """The message type of a key suffix such as "nav/odom" or "health/planner", else None.
+
+    Cached: the registry is fixed at import, and this runs on every publish and sample.
+    """
     parts = suffix.split("/")
     for pattern, cls in TOPIC_TYPES.items():
         pat = pattern.split("/")

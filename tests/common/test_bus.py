@@ -177,7 +177,9 @@ def test_sensor_topics_keep_only_the_latest(memory_bus: Bus) -> None:
     gate.set()
     assert wait_for(lambda: seen and seen[-1] == 19.0)
     assert len(seen) < 20 and sub.stats.superseded > 0
-    assert sub.stats.received == 20
+    # Superseded samples are never decoded: each of the 20 is either delivered or superseded.
+    assert sub.stats.received == len(seen)
+    assert sub.stats.received + sub.stats.superseded == 20
 
 
 def test_callback_exception_does_not_kill_subscription(memory_bus: Bus) -> None:

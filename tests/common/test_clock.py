@@ -144,8 +144,13 @@ def test_processes_with_same_env_share_one_clock() -> None:
     samples = []
     for _ in range(2):
         out = subprocess.run(
-            [sys.executable, "-c", code], env=env, cwd=ROOT, capture_output=True, text=True,
-            timeout=30, check=True,
+            [sys.executable, "-c", code],
+            env=env,
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=30,
+            check=True,
         )
         samples.append(json.loads(out.stdout))
         time.sleep(0.05)
@@ -268,7 +273,11 @@ def test_process_with_scale_but_no_epoch_refuses_to_start() -> None:
     assert "ASV_EPOCH" not in env
     out = subprocess.run(
         [sys.executable, "-m", "common.cli", "status", "--once", "0.1"],
-        env=env, cwd=ROOT, capture_output=True, text=True, timeout=30,
+        env=env,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=30,
     )
     assert out.returncode == 2, out.stderr
     assert "ASV_EPOCH" in out.stderr
@@ -281,7 +290,11 @@ def test_process_with_scale_and_epoch_gets_past_clock_check() -> None:
     )
     out = subprocess.run(
         [sys.executable, "-m", "common.cli", "status", "--once", "0.1"],
-        env=env, cwd=ROOT, capture_output=True, text=True, timeout=30,
+        env=env,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=30,
     )
     assert "given without ASV_EPOCH" not in out.stderr
     assert out.returncode != 2, out.stderr
