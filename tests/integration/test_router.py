@@ -154,3 +154,48 @@ def test_run_refuses_bad_config(tmp_path) -> None:  # noqa: ANN001
         env=child_env(),
     )
     assert r.returncode == 2 and "mdoe" in r.stderr
+
+
+def test_cli_topic_list_and_hz(router: str, vehicle: str, client_bus: Bus) -> None:
+    """`asv topic list` names the keys with their types; `hz` measures a 20 Hz stream."""
+    import threading
+
+    stop = threading.Event()
+
+    def stream() -> None:
+        while not stop.is_set():
+            client_bus.publish("nav/odom", odom(1.0))
+            client_bus.publish_raw("sonar/depth", b"\x00junk")
+            time.sleep(0.05)
+
+    t = threading.Thread(target=stream, daemon=True)
+    t.start()
+    env = child_env(ASV_ZENOH_CONNECT=router, ASV_VEHICLE=vehicle)
+    asv = [sys.executable, "-m", "common.cli", "topic"]
+    try:
+        lst = subprocess.run(
+            [*asv, "list", "--duration", "2"],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=30,
+            cwd=ROOT,
+        )
+        hz = subprocess.run(
+            [*asv, "hz", "nav/odom", "--duration", "3.2"],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=30,
+            cwd=ROOT,
+        )
+    finally:
+        stop.set()
+        t.join()
+    assert lst.returncode == 0, lst.stderr
+    rows = {line.split()[0]: line.split() for line in lst.stdout.splitlines()}
+    assert rows["nav/odom"][1] == "Odom" and rows["nav/odom"][-2] == "0"
+    assert rows["sonar/depth"][1] == "SonarDepth" and int(rows["sonar/depth"][-2]) > 0
+    last = hz.stdout.strip().splitlines()[-1]
+    rate = float(last.split(":")[1].split("Hz")[0])
+    assert 10.0 < rate < 25.0, hz.stdout  # 20 Hz nominal (sleep jitter on a loaded machine)
