@@ -44,3 +44,18 @@ def child_env(**extra: str) -> dict[str, str]:
     env["PYTHONUNBUFFERED"] = "1"
     env.update(extra)
     return env
+
+
+def run_asv(*args: str, env: dict[str, str] | None = None, timeout: float = 60.0):  # noqa: ANN201
+    """Run ``asv ARGS`` (this interpreter) to completion; the CompletedProcess, text mode."""
+    import subprocess
+    import sys
+
+    return subprocess.run(
+        [sys.executable, "-m", "common.cli", *args],
+        env=env if env is not None else child_env(),
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=ROOT,
+    )

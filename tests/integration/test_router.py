@@ -7,7 +7,7 @@ import subprocess
 import sys
 import time
 
-from helpers import ROOT, child_env, wait_for
+from helpers import ROOT, child_env, run_asv, wait_for
 
 from common.bus import Bus, BusConfig
 from common.messages import ControlCmd, Odom, ReplanRequest
@@ -83,23 +83,16 @@ def test_cli_topic_pub_echo_and_status(router: str, vehicle: str) -> None:
         cwd=ROOT,
     )
     time.sleep(1.5)
-    pub = subprocess.run(
-        [
-            *asv,
-            "topic",
-            "pub",
-            "control/thrust",
-            '{"left": 0.25, "right": -0.5}',
-            "--count",
-            "5",
-            "--rate",
-            "5",
-        ],
+    pub = run_asv(
+        "topic",
+        "pub",
+        "control/thrust",
+        '{"left": 0.25, "right": -0.5}',
+        "--count",
+        "5",
+        "--rate",
+        "5",
         env=env,
-        capture_output=True,
-        text=True,
-        timeout=30,
-        cwd=ROOT,
     )
     assert pub.returncode == 0, pub.stderr
     out, _ = echo.communicate(timeout=30)
@@ -107,52 +100,24 @@ def test_cli_topic_pub_echo_and_status(router: str, vehicle: str) -> None:
     assert line["topic"] == "control/thrust"
     assert (line["left"], line["right"]) == (0.25, -0.5)
 
-    bad = subprocess.run(
-        [*asv, "topic", "pub", "control/thrust", '{"left": 3, "right": 0}'],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=30,
-        cwd=ROOT,
-    )
+    bad = run_asv("topic", "pub", "control/thrust", '{"left": 3, "right": 0}', env=env)
     assert bad.returncode == 2 and "left" in bad.stderr
 
     # The router itself heartbeats: `asv status --once` lists it.
-    st = subprocess.run(
-        [*asv, "status", "--once", "2.5"],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=30,
-        cwd=ROOT,
-    )
+    st = run_asv("status", "--once", "2.5", env=env)
     assert st.returncode == 0, st.stderr
     assert "router" in st.stdout and "ok" in st.stdout
 
 
 def test_run_unknown_process_is_refused() -> None:
-    r = subprocess.run(
-        [sys.executable, "-m", "common.cli", "run", "teleporter"],
-        capture_output=True,
-        text=True,
-        timeout=30,
-        cwd=ROOT,
-        env=child_env(),
-    )
+    r = run_asv("run", "teleporter")
     assert r.returncode == 2 and "teleporter" in r.stderr and "router" in r.stderr
 
 
 def test_run_refuses_bad_config(tmp_path) -> None:  # noqa: ANN001
     cfg = tmp_path / "router.toml"
     cfg.write_text("[bus]\nmdoe = 'router'\n")
-    r = subprocess.run(
-        [sys.executable, "-m", "common.cli", "run", "router", "--config", str(cfg)],
-        capture_output=True,
-        text=True,
-        timeout=30,
-        cwd=ROOT,
-        env=child_env(),
-    )
+    r = run_asv("run", "router", "--config", str(cfg))
     assert r.returncode == 2 and "mdoe" in r.stderr
 
 
@@ -171,24 +136,9 @@ def test_cli_topic_list_and_hz(router: str, vehicle: str, client_bus: Bus) -> No
     t = threading.Thread(target=stream, daemon=True)
     t.start()
     env = child_env(ASV_ZENOH_CONNECT=router, ASV_VEHICLE=vehicle)
-    asv = [sys.executable, "-m", "common.cli", "topic"]
     try:
-        lst = subprocess.run(
-            [*asv, "list", "--duration", "2"],
-            env=env,
-            capture_output=True,
-            text=True,
-            timeout=30,
-            cwd=ROOT,
-        )
-        hz = subprocess.run(
-            [*asv, "hz", "nav/odom", "--duration", "3.2"],
-            env=env,
-            capture_output=True,
-            text=True,
-            timeout=30,
-            cwd=ROOT,
-        )
+        lst = run_asv("topic", "list", "--duration", "2", env=env)
+        hz = run_asv("topic", "hz", "nav/odom", "--duration", "3.2", env=env)
     finally:
         stop.set()
         t.join()
