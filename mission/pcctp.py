@@ -1,0 +1,698 @@
+"""Exact PCCTP solver: AO* over OR (action) and AND (disambiguation) nodes.
+
+Problem (the paper's formulation, restated in ``../shared/bench/README.md``):
+an undirected graph with deterministic edges and k stochastic edges, each
+blocked independently with probability ``p_block``. A state is x = (a, S, I):
+the boat's node, the visited targets and the information vector
+I ∈ {A, T, U}^k (ambiguous, traversable, untraversable). The boat moves over
+deterministic and known-traversable edges; attempting an ambiguous edge from
+one of its endpoints costs its length and lands on the other endpoint when it
+is open, or costs ``cost_blocked`` and leaves the boat where it was when it is
+blocked. The mission ends at the start once no unvisited target is reachable
+in the optimistic graph (deterministic + edges not known blocked): targets cut
+off by blocked edges are given up. The solver minimises the expected distance.
+
+Edges with p_block = 0 are known traversable from the start and edges with
+p_block = 1 known blocked (a sure outcome needs no attempt).
+
+Search (PCCTP-AO*, paper Sec. III): OR nodes are states with actions "go to an
+unvisited reachable target", "go to an endpoint of an ambiguous edge and
+attempt it" (an AND node with outcomes T and U) and "return home"; the search
+space is a DAG (each action visits a target or resolves an edge), so states are
+memoised and solved once. Costs between the key nodes (start, targets, edge
+endpoints) come from all-pairs shortest paths per set of open edges, built
+incrementally and cached by bitmask.
+
+Heuristic (admissible; proof sketch). In every realisation of the blocked
+edges, the boat's remaining route is a closed walk in the true open graph from
+a to the start that visits every unvisited target it can reach, plus the
+costs of blocked attempts (≥ 0). (1) Targets already reachable over known-open
+edges are reachable in every realisation, so the walk visits all of them; the
+optimistic graph contains the true open graph, so the walk is at least the
+shortest optimistic tour a → those targets → start (Held–Karp). (2) If some
+unvisited target is reachable only through ambiguous edges, the boat must
+attempt at least one ambiguous edge leaving its known component (to reach the
+target or to learn it is cut off), so the walk passes an endpoint b of such an
+edge inside the component: cost ≥ min_b d_opt(a, b) + d_opt(b, start).
+h = max of the two; both bound every realisation, hence the expectation.
+Unlike the paper's literal relaxed problem, (2) never charges a target that
+may turn out to be unreachable.
+
+A state with no potentially reachable target left whose optimistic tour equals
+its known-graph tour is solved at once: no attempt can beat the lower bound.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from mission.graph import MissionGraph
+
+INF = math.inf
+EPS = 1e-9
+
+
+class SolverError(ValueError):
+    """The graph or mid-mission state cannot be solved (the text says why)."""
+
+
+@dataclass(frozen=True)
+class MissionState:
+    """A mid-mission state: node ``at``, visited target ids, info string of A/T/U per edge."""
+
+    at: int
+    visited: frozenset[int] = frozenset()
+    info: str | None = None
+
+
+@dataclass
+class SolverConfig:
+    """Limits: wall seconds and expansions (None = unlimited)."""
+
+    time_limit_s: float | None = None
+    max_expansions: int | None = None
+
+
+# -- shortest paths and tours ------------------------------------------------------------
+def floyd_warshall(w: np.ndarray) -> np.ndarray:
+    """All-pairs shortest path lengths of a dense symmetric weight matrix (inf = no edge)."""
+    d = w.copy()
+    for k in range(d.shape[0]):
+        np.minimum(d, d[:, k, None] + d[None, k, :], out=d)
+    return d
+
+
+def add_edge(d: np.ndarray, u: int, v: int, length: float) -> np.ndarray:
+    """Shortest paths after adding undirected edge (u, v): exact one-edge update."""
+    via_uv = d[:, u, None] + length + d[None, v, :]
+    via_vu = d[:, v, None] + length + d[None, u, :]
+    return np.minimum(d, np.minimum(via_uv, via_vu))
+
+
+class Tours:
+    """Held–Karp tables: cheapest walk from a key node through a target subset to the start.
+
+    Targets are key nodes 1..n_t (the start is key node 0). ``G[X, j]`` is the
+    cost from target j through every target of bitmask X (j ∉ X) ending at the
+    start; ``row(a)[X]`` the same from any key node a. Layers by popcount are
+    vectorised with numpy.
+    """
+
+    def __init__(self, d: np.ndarray, n_t: int, layers: list[list[tuple[int, np.ndarray]]]):
+        self.d = d
+        self.n_t = n_t
+        full = 1 << n_t
+        g = np.full((full, max(n_t, 1)), INF)
+        if n_t:
+            g[0, :] = d[1 : n_t + 1, 0]
+            dt = d[1 : n_t + 1, 1 : n_t + 1]  # dt[j, i]
+            for layer in layers[1:n_t]:
+                for i, xs in layer:
+                    cand = dt[:, i][None, :] + g[xs ^ (1 << i), i][:, None]
+                    np.minimum(g[xs], cand, out=cand)
+                    g[xs] = cand
+        self.g = g
+        self._rows: dict[int, np.ndarray] = {}
+
+    def row(self, a: int, with_bit: list[np.ndarray]) -> np.ndarray:
+        r = self._rows.get(a)
+        if r is None:
+            r = np.full(1 << self.n_t, INF)
+            r[0] = self.d[a, 0]
+            for j, xs in enumerate(with_bit):
+                r[xs] = np.minimum(r[xs], self.d[a, j + 1] + self.g[xs ^ (1 << j), j])
+            self._rows[a] = r
+        return r
+
+    def order(self, a: int, x: int) -> list[int]:
+        """Target indices (0-based) in the optimal order from key node a through mask x."""
+        seq: list[int] = []
+        cur = a
+        while x:
+            best, bj = INF, -1
+            for j in range(self.n_t):
+                if x >> j & 1:
+                    c = self.d[cur, j + 1] + self.g[x ^ (1 << j), j]
+                    if c < best - 1e-12 or bj < 0:
+                        best, bj = c, j
+            seq.append(bj)
+            x ^= 1 << bj
+            cur = bj + 1
+        return seq
+
+
+# -- the search graph ----------------------------------------------------------------------
+@dataclass(slots=True)
+class Action:
+    """An OR node's option. kind: move (to target), attempt (edge from endpoint), home."""
+
+    kind: str
+    node: int  # key node moved to (the attempt's endpoint for attempts)
+    cost: float  # travel cost to ``node``
+    edge: int = -1
+    child: OrNode | None = None  # move: the child; attempt: the traversable outcome
+    blocked: OrNode | None = None  # attempt: the blocked outcome
+    p: float = 0.0  # attempt: p_block
+    len_t: float = 0.0
+    cost_b: float = 0.0
+
+    def value(self) -> float:
+        if self.kind == "attempt":
+            assert self.child is not None and self.blocked is not None
+            return self.cost + (1.0 - self.p) * (self.len_t + self.child.f) + self.p * (
+                self.cost_b + self.blocked.f
+            )
+        if self.kind == "move":
+            assert self.child is not None
+            return self.cost + self.child.f
+        return self.cost
+
+    def children(self) -> tuple[OrNode, ...]:
+        if self.kind == "attempt":
+            return (self.child, self.blocked)  # type: ignore[return-value]
+        if self.kind == "move":
+            return (self.child,)  # type: ignore[return-value]
+        return ()
+
+
+@dataclass(slots=True, eq=False)
+class OrNode:
+    a: int
+    s: int
+    tm: int
+    um: int
+    f: float
+    solved: bool = False
+    tour: bool = False  # solved by its known-graph tour (no attempt can help)
+    actions: list[Action] | None = None
+    best: Action | None = None
+    parents: list[OrNode] = field(default_factory=list)
+
+
+@dataclass
+class Solution:
+    """Result of ``solve``: expected cost, bound, counters, and the solved search graph."""
+
+    status: Literal["ok", "timeout"]
+    expected_cost: float | None
+    lower_bound: float
+    expansions: int
+    states: int
+    seconds: float
+    problem: Problem
+    root: OrNode
+
+    def policy(self) -> dict[str, Any]:
+        """The optimal policy as a DAG of OR/AND nodes (DESIGN "Files", minimal form)."""
+        if self.status != "ok":
+            raise SolverError("no policy: the search did not finish")
+        return self.problem.policy(self.root, self.expected_cost or 0.0)
+
+
+class Problem:
+    """A graph compiled to key nodes and bitmasks, with the distance/tour caches."""
+
+    def __init__(self, graph: MissionGraph, state: MissionState | None = None) -> None:
+        self.graph = graph
+        k = len(graph.stochastic_edges)
+        self.k = k
+        targets = list(graph.targets)
+        self.n_t = len(targets)
+        key = [graph.start, *targets]
+        for e in graph.stochastic_edges:
+            for x in (e.u, e.v):
+                if x not in key:
+                    key.append(x)
+        if state is not None and state.at not in key:
+            if not 0 <= state.at < graph.n_nodes:
+                raise SolverError(f"state.at {state.at} is not a node of the graph")
+            key.append(state.at)
+        self.key = key
+        self.index = {v: i for i, v in enumerate(key)}
+        n = graph.n_nodes
+        w = np.full((n, n), INF)
+        np.fill_diagonal(w, 0.0)
+        for e in graph.edges:
+            if e.length < w[e.u, e.v]:
+                w[e.u, e.v] = w[e.v, e.u] = e.length
+        full = floyd_warshall(w)
+        self.d_det_full = full
+        ki = np.array(key)
+        self.d0 = full[np.ix_(ki, ki)]
+        self.eu = [self.index[e.u] for e in graph.stochastic_edges]
+        self.ev = [self.index[e.v] for e in graph.stochastic_edges]
+        self.elen = [float(e.length) for e in graph.stochastic_edges]
+        self.ecb = [float(e.blocked_cost) for e in graph.stochastic_edges]
+        self.ep = [float(e.p_block) for e in graph.stochastic_edges]
+        self.all_edges = (1 << k) - 1
+        # Held–Karp index sets: per target bit the masks containing it; per popcount layer.
+        n_t = self.n_t
+        masks = np.arange(1 << n_t)
+        self.with_bit = [masks[(masks >> j) & 1 == 1] for j in range(n_t)]
+        pop = np.array([bin(int(m)).count("1") for m in masks]) if n_t else np.zeros(1, int)
+        self.layers = [
+            [(i, masks[(pop == c) & ((masks >> i) & 1 == 1)]) for i in range(n_t)]
+            for c in range(n_t + 1)
+        ]
+        self._dist: dict[int, np.ndarray] = {0: self.d0}
+        self._tours: dict[bytes, Tours] = {}
+        self._tours_by_mask: dict[int, Tours] = {}
+        self._reach: dict[int, int] = {}
+        self._outcomes: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+        # Deterministic component label of each key node (index of its first member).
+        fin = np.isfinite(self.d0)
+        self.label = [int(np.argmax(fin[i])) for i in range(len(key))]
+        self._bmin: dict[tuple[int, int], np.ndarray] = {}
+        self.tm0, self.um0, self.s0, self.a0 = self._initial(state)
+
+    # -- initial state -------------------------------------------------------------------
+    def _initial(self, state: MissionState | None) -> tuple[int, int, int, int]:
+        tm = um = 0
+        for e, p in enumerate(self.ep):
+            if p <= 0.0:
+                tm |= 1 << e
+            elif p >= 1.0:
+                um |= 1 << e
+        s = 0
+        a = 0
+        if state is not None:
+            info = state.info if state.info is not None else "A" * self.k
+            if len(info) != self.k or set(info) - set("ATU"):
+                raise SolverError(f"state.info must be {self.k} letters of A/T/U, got {info!r}")
+            for e, c in enumerate(info):
+                if c == "T":
+                    tm |= 1 << e
+                    um &= ~(1 << e)
+                elif c == "U":
+                    um |= 1 << e
+                    tm &= ~(1 << e)
+            tpos = {t: i for i, t in enumerate(self.graph.targets)}
+            for t in state.visited:
+                if t not in tpos:
+                    raise SolverError(f"state.visited: {t} is not a target")
+                s |= 1 << tpos[t]
+            a = self.index[state.at]
+            if not math.isfinite(self.dist(tm)[0, a]):
+                raise SolverError(
+                    f"state.at {state.at} is not connected to the start over known-open edges"
+                )
+        if 1 <= a <= self.n_t:
+            s |= 1 << (a - 1)
+        return tm, um, s, a
+
+    # -- caches ----------------------------------------------------------------------------
+    def dist(self, open_mask: int) -> np.ndarray:
+        """Key-node distances with deterministic edges plus the stochastic edges of the mask."""
+        d = self._dist.get(open_mask)
+        if d is None:
+            top = open_mask.bit_length() - 1
+            base = self.dist(open_mask & ~(1 << top))
+            d = add_edge(base, self.eu[top], self.ev[top], self.elen[top])
+            self._dist[open_mask] = d
+        return d
+
+    def tours(self, open_mask: int) -> Tours:
+        t = self._tours_by_mask.get(open_mask)
+        if t is None:
+            d = self.dist(open_mask)
+            sub = d[: self.n_t + 1, : self.n_t + 1].tobytes()
+            t = self._tours.get(sub)
+            if t is None:
+                t = Tours(d, self.n_t, self.layers)
+                self._tours[sub] = t
+            else:  # same target distances: share G, rows differ only through d[a, :]
+                t = _SharedTours(t, d)
+            self._tours_by_mask[open_mask] = t
+        return t
+
+    def reach(self, open_mask: int) -> int:
+        """Bitmask of targets reachable from the start with the given open edges.
+
+        Connectivity only: deterministic components (labels) joined by the open
+        stochastic edges, grown from the start's component until nothing changes.
+        """
+        r = self._reach.get(open_mask)
+        if r is None:
+            lab, eu, ev = self.label, self.eu, self.ev
+            comp = 1 << lab[0]
+            edges = [(1 << lab[eu[e]], 1 << lab[ev[e]]) for e in range(self.k)
+                     if open_mask >> e & 1]
+            grown = True
+            while grown:
+                grown = False
+                for bu, bv in edges:
+                    if (comp & bu) and not (comp & bv):
+                        comp |= bv
+                        grown = True
+                    elif (comp & bv) and not (comp & bu):
+                        comp |= bu
+                        grown = True
+            r = 0
+            for j in range(self.n_t):
+                if comp >> lab[j + 1] & 1:
+                    r |= 1 << j
+            self._reach[open_mask] = r
+        return r
+
+    def outcomes(self, tm: int, um: int) -> tuple[np.ndarray, np.ndarray]:
+        """Distribution of the targets newly reachable once every ambiguous edge is resolved:
+        (bitmasks Z of targets outside the known component that the realisation connects,
+        their probabilities), edges independent (the PCCTP model)."""
+        key = (tm, um)
+        r = self._outcomes.get(key)
+        if r is None:
+            masks = np.array([tm], dtype=np.int64)
+            probs = np.ones(1)
+            amb = self.all_edges & ~tm & ~um
+            for e in range(self.k):
+                if amb >> e & 1:
+                    masks = np.concatenate((masks, masks | (1 << e)))
+                    probs = np.concatenate((probs * self.ep[e], probs * (1.0 - self.ep[e])))
+            known = self.reach(tm)
+            z = np.array([self.reach(int(m)) & ~known for m in masks], dtype=np.int64)
+            zs, inv = np.unique(z, return_inverse=True)
+            r = (zs, np.bincount(inv, weights=probs, minlength=len(zs)))
+            self._outcomes[key] = r
+        return r
+
+    def boundary_bound(self, tm: int, um: int) -> np.ndarray:
+        """Per key node a: min over endpoints b (inside the known component) of ambiguous
+        edges leaving it of d_opt(a, b) + d_opt(b, start); inf when there is none."""
+        key = (tm, um)
+        r = self._bmin.get(key)
+        if r is None:
+            dk0 = self.dist(tm)[0]
+            do = self.dist(self.all_edges & ~um)
+            bs = []
+            amb = self.all_edges & ~tm & ~um
+            for e in range(self.k):
+                if amb >> e & 1:
+                    iu, iv = math.isfinite(dk0[self.eu[e]]), math.isfinite(dk0[self.ev[e]])
+                    if iu and not iv:
+                        bs.append(self.eu[e])
+                    elif iv and not iu:
+                        bs.append(self.ev[e])
+            if bs:
+                b = np.array(bs)
+                r = np.min(do[:, b] + do[b, 0][None, :], axis=1)
+            else:
+                r = np.full(len(self.key), INF)
+            self._bmin[key] = r
+        return r
+
+    # -- heuristic ---------------------------------------------------------------------------
+    def evaluate(self, a: int, s: int, tm: int, um: int) -> tuple[float, bool]:
+        """(lower bound, exact?) for state (a, s, tm, um); see the module docstring."""
+        opt = self.all_edges & ~um
+        reach_k = self.reach(tm)
+        r = reach_k & ~s
+        pending = self.reach(opt) & ~reach_k & ~s
+        row = self.tours(opt).row(a, self.with_bit)
+        h1 = float(row[r])
+        if pending:
+            floor = max(h1, float(self.boundary_bound(tm, um)[a]))
+            zs, probs = self.outcomes(tm, um)
+            q = zs & ~s
+            vals = np.where(q == 0, floor, row[r | q])
+            return max(floor, float(probs @ vals)), False
+        if opt == tm:
+            return h1, True
+        ub = float(self.tours(tm).row(a, self.with_bit)[r])
+        if ub <= h1 + EPS * max(1.0, ub):
+            return ub, True
+        return h1, False
+
+    # -- policy output ------------------------------------------------------------------------
+    def info_str(self, tm: int, um: int) -> str:
+        return "".join("T" if tm >> e & 1 else "U" if um >> e & 1 else "A" for e in range(self.k))
+
+    def visited_ids(self, s: int) -> list[int]:
+        return [t for j, t in enumerate(self.graph.targets) if s >> j & 1]
+
+    def policy(self, root: OrNode, expected: float) -> dict[str, Any]:
+        """Walk the best actions from the root into a DAG of OR/AND nodes with ids."""
+        nodes: list[dict[str, Any]] = []
+        ids: dict[tuple[int, int, int, int], int] = {}
+
+        def new(node: dict[str, Any]) -> int:
+            node["id"] = len(nodes)
+            nodes.append(node)
+            return node["id"]
+
+        def emit(n: OrNode) -> int:
+            keyt = (n.a, n.s, n.tm, n.um)
+            if keyt in ids:
+                return ids[keyt]
+            state = {"at": self.key[n.a], "visited": self.visited_ids(n.s),
+                     "info": self.info_str(n.tm, n.um)}
+            if n.tour or n.best is None:
+                return emit_tour(n, state, keyt)
+            act = n.best
+            node: dict[str, Any] = {"kind": "or", "state": state, "action": None, "next": None}
+            nid = new(node)
+            ids[keyt] = nid
+            to = self.key[act.node]
+            if act.kind == "home":
+                node["action"] = {"kind": "home", "to": self.graph.start, "edge_id": -1,
+                                  "cost": act.cost}
+            elif act.kind == "move":
+                node["action"] = {"kind": "move", "to": to, "edge_id": -1, "cost": act.cost}
+                node["next"] = emit(act.child)  # type: ignore[arg-type]
+            else:
+                node["action"] = {"kind": "attempt", "to": to, "edge_id": act.edge,
+                                  "cost": act.cost}
+                and_node: dict[str, Any] = {"kind": "and", "edge_id": act.edge,
+                                            "p_traversable": 1.0 - act.p}
+                node["next"] = new(and_node)
+                and_node["traversable"] = emit(act.child)  # type: ignore[arg-type]
+                and_node["blocked"] = emit(act.blocked)  # type: ignore[arg-type]
+            return nid
+
+        def emit_tour(n: OrNode, state: dict[str, Any], keyt: tuple[int, int, int, int]) -> int:
+            r = self.reach(n.tm) & ~n.s
+            tours = self.tours(n.tm)
+            order = tours.order(n.a, r)
+            d = self.dist(n.tm)
+            first = None
+            prev: dict[str, Any] | None = None
+            cur, s = n.a, n.s
+            for j in [*order, None]:
+                st = {"at": self.key[cur], "visited": self.visited_ids(s),
+                      "info": state["info"]}
+                if j is None:
+                    act = {"kind": "home", "to": self.graph.start, "edge_id": -1,
+                           "cost": float(d[cur, 0])}
+                else:
+                    act = {"kind": "move", "to": self.graph.targets[j], "edge_id": -1,
+                           "cost": float(d[cur, j + 1])}
+                nid = new({"kind": "or", "state": st, "action": act, "next": None})
+                if prev is not None:
+                    prev["next"] = nid
+                prev = nodes[nid]
+                if first is None:
+                    first = nid
+                    ids[keyt] = nid
+                if j is not None:
+                    cur, s = j + 1, s | (1 << j)
+            assert first is not None
+            return first
+
+        root_id = emit(root)
+        for node in nodes:
+            if node["kind"] == "or":
+                node["action"]["via"] = self.via(node)
+        return {"expected_cost": expected, "lower_bound": expected, "root": root_id,
+                "nodes": nodes}
+
+    def via(self, node: dict[str, Any]) -> list[int]:
+        """Intermediate node ids of the action's shortest known-open path (graph node ids)."""
+        import networkx as nx
+
+        info = node["state"]["info"]
+        g = nx.Graph()
+        g.add_nodes_from(range(self.graph.n_nodes))
+        for e in self.graph.edges:
+            if not g.has_edge(e.u, e.v) or g[e.u][e.v]["w"] > e.length:
+                g.add_edge(e.u, e.v, w=e.length)
+        for i, e in enumerate(self.graph.stochastic_edges):
+            if info[i] == "T" and (not g.has_edge(e.u, e.v) or g[e.u][e.v]["w"] > e.length):
+                g.add_edge(e.u, e.v, w=e.length)
+        src, dst = node["state"]["at"], node["action"]["to"]
+        if src == dst:
+            return []
+        path = nx.dijkstra_path(g, src, dst, weight="w")
+        return [int(x) for x in path[1:-1]]
+
+
+class _SharedTours(Tours):
+    """A ``Tours`` sharing another's target table G but with its own rows ``d[a, :]``."""
+
+    def __init__(self, base: Tours, d: np.ndarray) -> None:  # noqa: D107
+        self.d = d
+        self.n_t = base.n_t
+        self.g = base.g
+        self._rows = {}
+
+
+# -- AO* -----------------------------------------------------------------------------------------
+class AOStar:
+    """AO* over the PCCTP state DAG (see the module docstring)."""
+
+    def __init__(self, problem: Problem, config: SolverConfig | None = None) -> None:
+        self.p = problem
+        self.config = config or SolverConfig()
+        self.nodes: dict[tuple[int, int, int, int], OrNode] = {}
+        self.expansions = 0
+
+    def node(self, a: int, s: int, tm: int, um: int) -> OrNode:
+        key = (a, s, tm, um)
+        n = self.nodes.get(key)
+        if n is None:
+            f, exact = self.p.evaluate(a, s, tm, um)
+            n = OrNode(a, s, tm, um, f, solved=exact, tour=exact)
+            self.nodes[key] = n
+        return n
+
+    def expand(self, n: OrNode) -> None:
+        p = self.p
+        self.expansions += 1
+        d = p.dist(n.tm)
+        da = d[n.a]
+        reach_k = p.reach(n.tm)
+        opt = p.all_edges & ~n.um
+        r = reach_k & ~n.s
+        pending = p.reach(opt) & ~reach_k & ~n.s
+        acts: list[Action] = []
+        j = 0
+        rr = r
+        while rr:
+            if rr & 1:
+                t = j + 1
+                acts.append(Action("move", t, float(da[t]), child=self.node(t, n.s | (1 << j),
+                                                                           n.tm, n.um)))
+            rr >>= 1
+            j += 1
+        amb = p.all_edges & ~n.tm & ~n.um
+        e = 0
+        while amb >> e:
+            if amb >> e & 1:
+                for u, v in ((p.eu[e], p.ev[e]), (p.ev[e], p.eu[e])):
+                    cu = float(da[u])
+                    if not math.isfinite(cu):
+                        continue
+                    s1 = n.s | (1 << (u - 1)) if 1 <= u <= p.n_t else n.s
+                    s2 = s1 | (1 << (v - 1)) if 1 <= v <= p.n_t else s1
+                    acts.append(Action(
+                        "attempt", u, cu, edge=e,
+                        child=self.node(v, s2, n.tm | (1 << e), n.um),
+                        blocked=self.node(u, s1, n.tm, n.um | (1 << e)),
+                        p=p.ep[e], len_t=p.elen[e], cost_b=p.ecb[e],
+                    ))
+            e += 1
+        if not r and not pending:
+            acts.append(Action("home", 0, float(da[0])))
+        n.actions = acts
+        for act in acts:
+            for c in act.children():
+                c.parents.append(n)
+        self.update(n)
+        self.backup(n)
+
+    def update(self, n: OrNode) -> bool:
+        """Recompute n's bound and solved flag from its actions; True when either changed."""
+        acts = n.actions
+        assert acts is not None
+        best, bv = None, INF
+        for act in acts:
+            v = act.value()
+            if v < bv:
+                best, bv = act, v
+        solved = best is not None and all(c.solved for c in best.children())
+        if best is None:  # no action at all: the start is unreachable (never happens)
+            bv = INF
+        new_f = bv if solved else max(n.f, bv)
+        changed = new_f != n.f or solved != n.solved or best is not n.best
+        n.f, n.best, n.solved = new_f, best, solved
+        return changed
+
+    def backup(self, n: OrNode) -> None:
+        """Propagate a change of n up the DAG, only through parents whose best action uses
+        the changed node: bounds only grow, so a parent's minimum moves only through its
+        best action, and a child becoming solved matters only there."""
+        stack = [n]
+        while stack:
+            c = stack.pop()
+            for m in c.parents:
+                b = m.best
+                if b is None or (b.child is not c and b.blocked is not c):
+                    continue
+                if self.update(m):
+                    stack.append(m)
+
+    def tip(self, root: OrNode) -> OrNode | None:
+        """An unexpanded, unsolved node of the current best partial policy (None: solved)."""
+        n = root
+        while not root.solved:
+            if n.actions is None:
+                return n
+            best = n.best
+            assert best is not None
+            kids = [c for c in best.children() if not c.solved]
+            if not kids:
+                # All children of the best action are solved but n was not refreshed.
+                if self.update(n):
+                    self.backup(n)
+                n = root
+                continue
+            if len(kids) == 2:
+                # The attempt's outcome with the larger probability-weighted bound first.
+                wt = (1.0 - best.p) * (kids[0].f + 1.0)
+                wb = best.p * (kids[1].f + 1.0)
+                n = kids[0] if wt >= wb else kids[1]
+            else:
+                n = kids[0]
+        return None
+
+    def run(self) -> tuple[OrNode, bool]:
+        p = self.p
+        root = self.node(p.a0, p.s0, p.tm0, p.um0)
+        cfg = self.config
+        t_end = None if cfg.time_limit_s is None else time.perf_counter() + cfg.time_limit_s
+        while not root.solved:
+            tip = self.tip(root)
+            if tip is None:
+                break
+            self.expand(tip)
+            if (self.expansions & 63) == 0:
+                if t_end is not None and time.perf_counter() > t_end:
+                    return root, False
+            if cfg.max_expansions is not None and self.expansions >= cfg.max_expansions:
+                return root, False
+        return root, True
+
+
+def solve(
+    graph: MissionGraph,
+    state: MissionState | None = None,
+    config: SolverConfig | None = None,
+) -> Solution:
+    """Solve the PCCTP exactly from the start (or a mid-mission ``state``)."""
+    t0 = time.perf_counter()
+    problem = Problem(graph, state)
+    search = AOStar(problem, config)
+    root, done = search.run()
+    return Solution(
+        status="ok" if done else "timeout",
+        expected_cost=root.f if done else None,
+        lower_bound=root.f,
+        expansions=search.expansions,
+        states=len(search.nodes),
+        seconds=time.perf_counter() - t0,
+        problem=problem,
+        root=root,
+    )
