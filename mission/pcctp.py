@@ -76,6 +76,7 @@ class SolverConfig:
 
     time_limit_s: float | None = None
     max_expansions: int | None = None
+    clairvoyant_edges: int = 3
 
 
 # -- shortest paths and tours ------------------------------------------------------------
@@ -217,7 +218,9 @@ class Solution:
 class Problem:
     """A graph compiled to key nodes and bitmasks, with the distance/tour caches."""
 
-    def __init__(self, graph: MissionGraph, state: MissionState | None = None) -> None:
+    def __init__(
+        self, graph: MissionGraph, state: MissionState | None = None, clairvoyant: int = 4
+    ) -> None:
         self.graph = graph
         k = len(graph.stochastic_edges)
         self.k = k
@@ -268,6 +271,11 @@ class Problem:
         fin = np.isfinite(self.d0)
         self.label = [int(np.argmax(fin[i])) for i in range(len(key))]
         self._bmin: dict[tuple[int, int], np.ndarray] = {}
+        # Influence of an edge on distances: p_block times the detour it saves (capped).
+        span = float(np.max(self.d0[np.isfinite(self.d0)], initial=1.0)) * 2.0 + 1.0
+        self.score = [p * min(span, float(self.d0[u, v]) - ln)
+                      for p, u, v, ln in zip(self.ep, self.eu, self.ev, self.elen, strict=True)]
+        self.clairvoyant = clairvoyant
         self.tm0, self.um0, self.s0, self.a0 = self._initial(state)
 
     # -- initial state -------------------------------------------------------------------
@@ -359,24 +367,40 @@ class Problem:
             self._reach[open_mask] = r
         return r
 
-    def outcomes(self, tm: int, um: int) -> tuple[np.ndarray, np.ndarray]:
-        """Distribution of the targets newly reachable once every ambiguous edge is resolved:
-        (bitmasks Z of targets outside the known component that the realisation connects,
-        their probabilities), edges independent (the PCCTP model)."""
+    def outcomes(self, tm: int, um: int) -> list[tuple[int, float, np.ndarray, np.ndarray]]:
+        """Partially clairvoyant outcome groups of the ambiguous edges (edges independent).
+
+        The ``clairvoyant`` most influential ambiguous edges are enumerated open/blocked;
+        the others are taken open for distances. Each group is (open mask for distances,
+        its probability, bitmasks Z of targets outside the known component that the full
+        realisation connects, their probabilities within the whole distribution).
+        """
         key = (tm, um)
         r = self._outcomes.get(key)
         if r is None:
+            amb = [e for e in range(self.k) if (self.all_edges & ~tm & ~um) >> e & 1]
+            chosen = sorted(amb, key=lambda e: -self.score[e])[: self.clairvoyant]
+            cmask = 0
+            for e in chosen:
+                cmask |= 1 << e
             masks = np.array([tm], dtype=np.int64)
             probs = np.ones(1)
-            amb = self.all_edges & ~tm & ~um
-            for e in range(self.k):
-                if amb >> e & 1:
-                    masks = np.concatenate((masks, masks | (1 << e)))
-                    probs = np.concatenate((probs * self.ep[e], probs * (1.0 - self.ep[e])))
+            for e in amb:
+                masks = np.concatenate((masks, masks | (1 << e)))
+                probs = np.concatenate((probs * self.ep[e], probs * (1.0 - self.ep[e])))
             known = self.reach(tm)
             z = np.array([self.reach(int(m)) & ~known for m in masks], dtype=np.int64)
-            zs, inv = np.unique(z, return_inverse=True)
-            r = (zs, np.bincount(inv, weights=probs, minlength=len(zs)))
+            rest = 0
+            for e in amb:
+                if not cmask >> e & 1:
+                    rest |= 1 << e
+            gkey = masks & cmask
+            r = []
+            for g in np.unique(gkey):
+                sel = gkey == g
+                zs, inv = np.unique(z[sel], return_inverse=True)
+                pz = np.bincount(inv, weights=probs[sel], minlength=len(zs))
+                r.append((int(tm | g | rest), float(pz.sum()), zs, pz))
             self._outcomes[key] = r
         return r
 
@@ -412,20 +436,26 @@ class Problem:
         reach_k = self.reach(tm)
         r = reach_k & ~s
         pending = self.reach(opt) & ~reach_k & ~s
-        row = self.tours(opt).row(a, self.with_bit)
-        h1 = float(row[r])
-        if pending:
-            floor = max(h1, float(self.boundary_bound(tm, um)[a]))
-            zs, probs = self.outcomes(tm, um)
-            q = zs & ~s
-            vals = np.where(q == 0, floor, row[r | q])
-            return max(floor, float(probs @ vals)), False
+        h1 = float(self.tours(opt).row(a, self.with_bit)[r])
         if opt == tm:
-            return h1, True
+            return h1, not pending
+        floor = max(h1, float(self.boundary_bound(tm, um)[a])) if pending else h1
+        h = 0.0
+        for mask, pg, zs, pz in self.outcomes(tm, um):
+            row = self.tours(mask).row(a, self.with_bit)
+            if pending:
+                q = zs & ~s
+                vals = np.where(q == 0, np.maximum(row[r], floor), row[r | q])
+                h += float(pz @ vals)
+            else:
+                h += pg * float(row[r])
+        h = max(h, floor)
+        if pending:
+            return h, False
         ub = float(self.tours(tm).row(a, self.with_bit)[r])
-        if ub <= h1 + EPS * max(1.0, ub):
+        if ub <= h + EPS * max(1.0, ub):
             return ub, True
-        return h1, False
+        return h, False
 
     # -- policy output ------------------------------------------------------------------------
     def info_str(self, tm: int, um: int) -> str:
@@ -580,7 +610,9 @@ class AOStar:
         amb = p.all_edges & ~n.tm & ~n.um
         e = 0
         while amb >> e:
-            if amb >> e & 1:
+            # An edge no shorter than the known path between its endpoints is useless:
+            # opening it changes no distance or reachability, so attempting it is dominated.
+            if amb >> e & 1 and d[p.eu[e], p.ev[e]] > p.elen[e]:
                 for u, v in ((p.eu[e], p.ev[e]), (p.ev[e], p.eu[e])):
                     cu = float(da[u])
                     if not math.isfinite(cu):
@@ -683,7 +715,7 @@ def solve(
 ) -> Solution:
     """Solve the PCCTP exactly from the start (or a mid-mission ``state``)."""
     t0 = time.perf_counter()
-    problem = Problem(graph, state)
+    problem = Problem(graph, state, clairvoyant=(config or SolverConfig()).clairvoyant_edges)
     search = AOStar(problem, config)
     root, done = search.run()
     return Solution(
