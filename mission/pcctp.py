@@ -76,7 +76,7 @@ class SolverConfig:
 
     time_limit_s: float | None = None
     max_expansions: int | None = None
-    clairvoyant_edges: int = 3
+    clairvoyant_edges: int = 2
 
 
 # -- shortest paths and tours ------------------------------------------------------------
@@ -104,7 +104,13 @@ class Tours:
     vectorised with numpy.
     """
 
-    def __init__(self, d: np.ndarray, n_t: int, layers: list[list[tuple[int, np.ndarray]]]):
+    def __init__(
+        self,
+        d: np.ndarray,
+        n_t: int,
+        layers: list[list[tuple[int, np.ndarray]]],
+        with_bit: list[np.ndarray],
+    ) -> None:
         self.d = d
         self.n_t = n_t
         full = 1 << n_t
@@ -118,16 +124,27 @@ class Tours:
                     np.minimum(g[xs], cand, out=cand)
                     g[xs] = cand
         self.g = g
+        self.with_bit = with_bit
         self._rows: dict[int, np.ndarray] = {}
+        self._lists: dict[int, list[float]] = {}
 
-    def row(self, a: int, with_bit: list[np.ndarray]) -> np.ndarray:
+    def row(self, a: int) -> np.ndarray:
+        """Cheapest cost from key node a through each target subset (index = bitmask)."""
         r = self._rows.get(a)
         if r is None:
             r = np.full(1 << self.n_t, INF)
             r[0] = self.d[a, 0]
-            for j, xs in enumerate(with_bit):
+            for j, xs in enumerate(self.with_bit):
                 r[xs] = np.minimum(r[xs], self.d[a, j + 1] + self.g[xs ^ (1 << j), j])
             self._rows[a] = r
+        return r
+
+    def rowlist(self, a: int) -> list[float]:
+        """``row(a)`` as a Python list (fast scalar indexing in the search loop)."""
+        r = self._lists.get(a)
+        if r is None:
+            r = self.row(a).tolist()
+            self._lists[a] = r
         return r
 
     def order(self, a: int, x: int) -> list[int]:
@@ -148,51 +165,84 @@ class Tours:
 
 
 # -- the search graph ----------------------------------------------------------------------
+MOVE, ATTEMPT, HOME = 0, 1, 2
+KIND_NAMES = {MOVE: "move", ATTEMPT: "attempt", HOME: "home"}
+
+
 @dataclass(slots=True)
 class Action:
-    """An OR node's option. kind: move (to target), attempt (edge from endpoint), home."""
+    """An OR node's option: MOVE to a target, ATTEMPT an edge from an endpoint, HOME.
 
-    kind: str
+    An ATTEMPT is the AND node: outcome ``child`` (traversable, probability q, cost
+    ``len_t``) and ``blocked`` (probability p, cost ``cost_b``).
+    """
+
+    kind: int
     node: int  # key node moved to (the attempt's endpoint for attempts)
     cost: float  # travel cost to ``node``
     edge: int = -1
-    child: OrNode | None = None  # move: the child; attempt: the traversable outcome
-    blocked: OrNode | None = None  # attempt: the blocked outcome
-    p: float = 0.0  # attempt: p_block
+    child: OrNode | None = None
+    blocked: OrNode | None = None
+    p: float = 0.0
+    q: float = 1.0
     len_t: float = 0.0
     cost_b: float = 0.0
 
     def value(self) -> float:
-        if self.kind == "attempt":
-            assert self.child is not None and self.blocked is not None
-            return self.cost + (1.0 - self.p) * (self.len_t + self.child.f) + self.p * (
-                self.cost_b + self.blocked.f
-            )
-        if self.kind == "move":
-            assert self.child is not None
-            return self.cost + self.child.f
+        """Expected cost of the action given its children's current bounds."""
+        if self.kind == ATTEMPT:
+            return (self.cost + self.q * (self.len_t + self.child.f)  # type: ignore[union-attr]
+                    + self.p * (self.cost_b + self.blocked.f))  # type: ignore[union-attr]
+        if self.kind == MOVE:
+            return self.cost + self.child.f  # type: ignore[union-attr]
         return self.cost
 
     def children(self) -> tuple[OrNode, ...]:
-        if self.kind == "attempt":
+        if self.kind == ATTEMPT:
             return (self.child, self.blocked)  # type: ignore[return-value]
-        if self.kind == "move":
+        if self.kind == MOVE:
             return (self.child,)  # type: ignore[return-value]
         return ()
 
 
 @dataclass(slots=True, eq=False)
 class OrNode:
+    """A state (a, s, plan.tm, plan.um) with its bound ``f`` (exact once ``solved``)."""
+
     a: int
     s: int
-    tm: int
-    um: int
+    plan: Plan
     f: float
     solved: bool = False
     tour: bool = False  # solved by its known-graph tour (no attempt can help)
     actions: list[Action] | None = None
     best: Action | None = None
     parents: list[OrNode] = field(default_factory=list)
+
+    @property
+    def tm(self) -> int:
+        return self.plan.tm
+
+    @property
+    def um(self) -> int:
+        return self.plan.um
+
+
+@dataclass(slots=True, eq=False)
+class Plan:
+    """Per information state (known-open mask tm, known-blocked mask um): reachability,
+    tour tables (optimistic, known, and per outcome group), boundary bound, distances."""
+
+    tm: int
+    um: int
+    reach_k: int
+    pend_all: int
+    opt: Tours
+    known: Tours
+    exact_opt: bool
+    groups: list[tuple[Tours, float, list[tuple[int, float]]]]
+    bmin: list[float] | None
+    d: np.ndarray
 
 
 @dataclass
@@ -266,11 +316,11 @@ class Problem:
         self._tours: dict[bytes, Tours] = {}
         self._tours_by_mask: dict[int, Tours] = {}
         self._reach: dict[int, int] = {}
-        self._outcomes: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+        self._plans: dict[tuple[int, int], Plan] = {}
+        self._reach_all: np.ndarray | None = None
         # Deterministic component label of each key node (index of its first member).
         fin = np.isfinite(self.d0)
         self.label = [int(np.argmax(fin[i])) for i in range(len(key))]
-        self._bmin: dict[tuple[int, int], np.ndarray] = {}
         # Influence of an edge on distances: p_block times the detour it saves (capped).
         span = float(np.max(self.d0[np.isfinite(self.d0)], initial=1.0)) * 2.0 + 1.0
         self.score = [p * min(span, float(self.d0[u, v]) - ln)
@@ -331,7 +381,7 @@ class Problem:
             sub = d[: self.n_t + 1, : self.n_t + 1].tobytes()
             t = self._tours.get(sub)
             if t is None:
-                t = Tours(d, self.n_t, self.layers)
+                t = Tours(d, self.n_t, self.layers, self.with_bit)
                 self._tours[sub] = t
             else:  # same target distances: share G, rows differ only through d[a, :]
                 t = _SharedTours(t, d)
@@ -367,92 +417,128 @@ class Problem:
             self._reach[open_mask] = r
         return r
 
-    def outcomes(self, tm: int, um: int) -> list[tuple[int, float, np.ndarray, np.ndarray]]:
+    def reach_all(self) -> np.ndarray | None:
+        """``reach`` of every open mask at once (numpy, bit-parallel growth); None if k > 16."""
+        if self._reach_all is None and self.k <= 16:
+            masks = np.arange(1 << self.k, dtype=np.int64)
+            lab = self.label
+            comp = np.full(masks.shape, 1 << lab[0], dtype=np.int64)
+            bits = [(masks >> e) & 1 == 1 for e in range(self.k)]
+            ends = [(1 << lab[self.eu[e]], 1 << lab[self.ev[e]]) for e in range(self.k)]
+            for _ in range(self.k + 1):
+                before = comp.copy()
+                for e, (bu, bv) in enumerate(ends):
+                    hu = bits[e] & ((comp & bu) != 0)
+                    hv = bits[e] & ((comp & bv) != 0)
+                    comp |= np.where(hu, bv, 0) | np.where(hv, bu, 0)
+                if np.array_equal(before, comp):
+                    break
+            r = np.zeros(masks.shape, dtype=np.int64)
+            for j in range(self.n_t):
+                r |= ((comp >> lab[j + 1]) & 1) << j
+            self._reach_all = r
+        return self._reach_all
+
+    def outcomes(self, tm: int, um: int) -> list[tuple[int, float, list[tuple[int, float]]]]:
         """Partially clairvoyant outcome groups of the ambiguous edges (edges independent).
 
         The ``clairvoyant`` most influential ambiguous edges are enumerated open/blocked;
-        the others are taken open for distances. Each group is (open mask for distances,
-        its probability, bitmasks Z of targets outside the known component that the full
-        realisation connects, their probabilities within the whole distribution).
+        the others count as open for distances. Each group is (open mask for distances,
+        the group's probability, [(bitmask Z of targets outside the known component that
+        the full realisation connects, probability)]).
         """
-        key = (tm, um)
-        r = self._outcomes.get(key)
-        if r is None:
-            amb = [e for e in range(self.k) if (self.all_edges & ~tm & ~um) >> e & 1]
-            chosen = sorted(amb, key=lambda e: -self.score[e])[: self.clairvoyant]
-            cmask = 0
-            for e in chosen:
-                cmask |= 1 << e
-            masks = np.array([tm], dtype=np.int64)
-            probs = np.ones(1)
-            for e in amb:
-                masks = np.concatenate((masks, masks | (1 << e)))
-                probs = np.concatenate((probs * self.ep[e], probs * (1.0 - self.ep[e])))
-            known = self.reach(tm)
+        amb = [e for e in range(self.k) if (self.all_edges & ~tm & ~um) >> e & 1]
+        chosen = sorted(amb, key=lambda e: -self.score[e])[: self.clairvoyant]
+        cmask = sum(1 << e for e in chosen)
+        rest = sum(1 << e for e in amb) & ~cmask
+        masks = np.array([tm], dtype=np.int64)
+        probs = np.ones(1)
+        for e in amb:
+            masks = np.concatenate((masks, masks | (1 << e)))
+            probs = np.concatenate((probs * self.ep[e], probs * (1.0 - self.ep[e])))
+        known = self.reach(tm)
+        table = self.reach_all()
+        if table is not None:
+            z = table[masks] & ~known
+        else:
             z = np.array([self.reach(int(m)) & ~known for m in masks], dtype=np.int64)
-            rest = 0
-            for e in amb:
-                if not cmask >> e & 1:
-                    rest |= 1 << e
-            gkey = masks & cmask
-            r = []
-            for g in np.unique(gkey):
-                sel = gkey == g
-                zs, inv = np.unique(z[sel], return_inverse=True)
-                pz = np.bincount(inv, weights=probs[sel], minlength=len(zs))
-                r.append((int(tm | g | rest), float(pz.sum()), zs, pz))
-            self._outcomes[key] = r
-        return r
+        gkey = masks & cmask
+        out = []
+        for g in np.unique(gkey):
+            sel = gkey == g
+            zs, inv = np.unique(z[sel], return_inverse=True)
+            pz = np.bincount(inv, weights=probs[sel], minlength=len(zs))
+            out.append((int(tm | g | rest), float(pz.sum()),
+                        [(int(zz), float(pp)) for zz, pp in zip(zs, pz, strict=True)]))
+        return out
 
-    def boundary_bound(self, tm: int, um: int) -> np.ndarray:
+    def boundary_bound(self, tm: int, um: int) -> list[float] | None:
         """Per key node a: min over endpoints b (inside the known component) of ambiguous
-        edges leaving it of d_opt(a, b) + d_opt(b, start); inf when there is none."""
+        edges leaving it of d_opt(a, b) + d_opt(b, start); None when there is none."""
+        dk0 = self.dist(tm)[0]
+        do = self.dist(self.all_edges & ~um)
+        bs = []
+        amb = self.all_edges & ~tm & ~um
+        for e in range(self.k):
+            if amb >> e & 1:
+                iu, iv = math.isfinite(dk0[self.eu[e]]), math.isfinite(dk0[self.ev[e]])
+                if iu and not iv:
+                    bs.append(self.eu[e])
+                elif iv and not iu:
+                    bs.append(self.ev[e])
+        if not bs:
+            return None
+        b = np.array(bs)
+        return np.min(do[:, b] + do[b, 0][None, :], axis=1).tolist()
+
+    def plan(self, tm: int, um: int) -> Plan:
+        """Everything the heuristic and the expansion need for one information state."""
         key = (tm, um)
-        r = self._bmin.get(key)
-        if r is None:
-            dk0 = self.dist(tm)[0]
-            do = self.dist(self.all_edges & ~um)
-            bs = []
-            amb = self.all_edges & ~tm & ~um
-            for e in range(self.k):
-                if amb >> e & 1:
-                    iu, iv = math.isfinite(dk0[self.eu[e]]), math.isfinite(dk0[self.ev[e]])
-                    if iu and not iv:
-                        bs.append(self.eu[e])
-                    elif iv and not iu:
-                        bs.append(self.ev[e])
-            if bs:
-                b = np.array(bs)
-                r = np.min(do[:, b] + do[b, 0][None, :], axis=1)
-            else:
-                r = np.full(len(self.key), INF)
-            self._bmin[key] = r
-        return r
+        pl = self._plans.get(key)
+        if pl is None:
+            opt = self.all_edges & ~um
+            reach_k = self.reach(tm)
+            pend = self.reach(opt) & ~reach_k
+            exact_opt = opt == tm
+            pl = Plan(
+                tm=tm, um=um, reach_k=reach_k, pend_all=pend,
+                opt=self.tours(opt), known=self.tours(tm), exact_opt=exact_opt,
+                groups=[] if exact_opt else [
+                    (self.tours(m), pg, zl) for m, pg, zl in self.outcomes(tm, um)],
+                bmin=self.boundary_bound(tm, um) if pend else None,
+                d=self.dist(tm),
+            )
+            self._plans[key] = pl
+        return pl
 
     # -- heuristic ---------------------------------------------------------------------------
-    def evaluate(self, a: int, s: int, tm: int, um: int) -> tuple[float, bool]:
-        """(lower bound, exact?) for state (a, s, tm, um); see the module docstring."""
-        opt = self.all_edges & ~um
-        reach_k = self.reach(tm)
-        r = reach_k & ~s
-        pending = self.reach(opt) & ~reach_k & ~s
-        h1 = float(self.tours(opt).row(a, self.with_bit)[r])
-        if opt == tm:
+    def evaluate(self, a: int, s: int, pl: Plan) -> tuple[float, bool]:
+        """(lower bound, exact?) for state (a, s) under information ``pl``; see the module
+        docstring. Pure Python over cached rows: this runs once per created state."""
+        r = pl.reach_k & ~s
+        pending = pl.pend_all & ~s
+        h1 = pl.opt.rowlist(a)[r]
+        if pl.exact_opt:
             return h1, not pending
-        floor = max(h1, float(self.boundary_bound(tm, um)[a])) if pending else h1
-        h = 0.0
-        for mask, pg, zs, pz in self.outcomes(tm, um):
-            row = self.tours(mask).row(a, self.with_bit)
-            if pending:
-                q = zs & ~s
-                vals = np.where(q == 0, np.maximum(row[r], floor), row[r | q])
-                h += float(pz @ vals)
-            else:
-                h += pg * float(row[r])
-        h = max(h, floor)
         if pending:
-            return h, False
-        ub = float(self.tours(tm).row(a, self.with_bit)[r])
+            bm = pl.bmin
+            floor = h1 if bm is None or bm[a] < h1 else bm[a]
+            h = 0.0
+            for tours, _pg, zl in pl.groups:
+                row = tours.rowlist(a)
+                base = row[r]
+                if base < floor:
+                    base = floor
+                for z, pz in zl:
+                    q = z & ~s
+                    h += pz * (row[r | q] if q else base)
+            return (h if h > floor else floor), False
+        h = 0.0
+        for tours, pg, _zl in pl.groups:
+            h += pg * tours.rowlist(a)[r]
+        if h < h1:
+            h = h1
+        ub = pl.known.rowlist(a)[r]
         if ub <= h + EPS * max(1.0, ub):
             return ub, True
         return h, False
@@ -487,10 +573,10 @@ class Problem:
             nid = new(node)
             ids[keyt] = nid
             to = self.key[act.node]
-            if act.kind == "home":
+            if act.kind == HOME:
                 node["action"] = {"kind": "home", "to": self.graph.start, "edge_id": -1,
                                   "cost": act.cost}
-            elif act.kind == "move":
+            elif act.kind == MOVE:
                 node["action"] = {"kind": "move", "to": to, "edge_id": -1, "cost": act.cost}
                 node["next"] = emit(act.child)  # type: ignore[arg-type]
             else:
@@ -566,7 +652,9 @@ class _SharedTours(Tours):
         self.d = d
         self.n_t = base.n_t
         self.g = base.g
+        self.with_bit = base.with_bit
         self._rows = {}
+        self._lists = {}
 
 
 # -- AO* -----------------------------------------------------------------------------------------
@@ -576,78 +664,98 @@ class AOStar:
     def __init__(self, problem: Problem, config: SolverConfig | None = None) -> None:
         self.p = problem
         self.config = config or SolverConfig()
-        self.nodes: dict[tuple[int, int, int, int], OrNode] = {}
+        self.nodes: dict[int, OrNode] = {}
         self.expansions = 0
+        p = problem
+        self._sa = max(1, len(p.key)).bit_length()
+        self._ss = self._sa + p.n_t
+        self._st = self._ss + p.k
 
     def node(self, a: int, s: int, tm: int, um: int) -> OrNode:
-        key = (a, s, tm, um)
+        """The unique node of a state, created with its heuristic bound on first sight."""
+        key = a | s << self._sa | tm << self._ss | um << self._st
         n = self.nodes.get(key)
         if n is None:
-            f, exact = self.p.evaluate(a, s, tm, um)
-            n = OrNode(a, s, tm, um, f, solved=exact, tour=exact)
+            pl = self.p.plan(tm, um)
+            f, exact = self.p.evaluate(a, s, pl)
+            n = OrNode(a, s, pl, f, solved=exact, tour=exact)
             self.nodes[key] = n
         return n
 
     def expand(self, n: OrNode) -> None:
         p = self.p
         self.expansions += 1
-        d = p.dist(n.tm)
-        da = d[n.a]
-        reach_k = p.reach(n.tm)
-        opt = p.all_edges & ~n.um
-        r = reach_k & ~n.s
-        pending = p.reach(opt) & ~reach_k & ~n.s
+        pl = n.plan
+        tm, um, s = pl.tm, pl.um, n.s
+        d = pl.d
+        da = d[n.a].tolist()
+        r = pl.reach_k & ~s
+        pending = pl.pend_all & ~s
         acts: list[Action] = []
         j = 0
         rr = r
         while rr:
             if rr & 1:
                 t = j + 1
-                acts.append(Action("move", t, float(da[t]), child=self.node(t, n.s | (1 << j),
-                                                                           n.tm, n.um)))
+                acts.append(Action(MOVE, t, da[t], child=self.node(t, s | (1 << j), tm, um)))
             rr >>= 1
             j += 1
-        amb = p.all_edges & ~n.tm & ~n.um
+        amb = p.all_edges & ~tm & ~um
+        n_t = p.n_t
         e = 0
         while amb >> e:
             # An edge no shorter than the known path between its endpoints is useless:
             # opening it changes no distance or reachability, so attempting it is dominated.
             if amb >> e & 1 and d[p.eu[e], p.ev[e]] > p.elen[e]:
+                pe = p.ep[e]
                 for u, v in ((p.eu[e], p.ev[e]), (p.ev[e], p.eu[e])):
-                    cu = float(da[u])
-                    if not math.isfinite(cu):
+                    cu = da[u]
+                    if cu == INF:
                         continue
-                    s1 = n.s | (1 << (u - 1)) if 1 <= u <= p.n_t else n.s
-                    s2 = s1 | (1 << (v - 1)) if 1 <= v <= p.n_t else s1
+                    s1 = s | (1 << (u - 1)) if 1 <= u <= n_t else s
+                    s2 = s1 | (1 << (v - 1)) if 1 <= v <= n_t else s1
                     acts.append(Action(
-                        "attempt", u, cu, edge=e,
-                        child=self.node(v, s2, n.tm | (1 << e), n.um),
-                        blocked=self.node(u, s1, n.tm, n.um | (1 << e)),
-                        p=p.ep[e], len_t=p.elen[e], cost_b=p.ecb[e],
+                        ATTEMPT, u, cu, e,
+                        self.node(v, s2, tm | (1 << e), um),
+                        self.node(u, s1, tm, um | (1 << e)),
+                        pe, 1.0 - pe, p.elen[e], p.ecb[e],
                     ))
             e += 1
         if not r and not pending:
-            acts.append(Action("home", 0, float(da[0])))
+            acts.append(Action(HOME, 0, da[0]))
         n.actions = acts
         for act in acts:
-            for c in act.children():
-                c.parents.append(n)
+            if act.kind == ATTEMPT:
+                act.child.parents.append(n)  # type: ignore[union-attr]
+                act.blocked.parents.append(n)  # type: ignore[union-attr]
+            elif act.kind == MOVE:
+                act.child.parents.append(n)  # type: ignore[union-attr]
         self.update(n)
         self.backup(n)
 
     def update(self, n: OrNode) -> bool:
         """Recompute n's bound and solved flag from its actions; True when either changed."""
-        acts = n.actions
-        assert acts is not None
         best, bv = None, INF
-        for act in acts:
-            v = act.value()
+        for act in n.actions:  # type: ignore[union-attr]
+            k = act.kind
+            if k == ATTEMPT:
+                v = (act.cost + act.q * (act.len_t + act.child.f)  # type: ignore[union-attr]
+                     + act.p * (act.cost_b + act.blocked.f))  # type: ignore[union-attr]
+            elif k == MOVE:
+                v = act.cost + act.child.f  # type: ignore[union-attr]
+            else:
+                v = act.cost
             if v < bv:
                 best, bv = act, v
-        solved = best is not None and all(c.solved for c in best.children())
-        if best is None:  # no action at all: the start is unreachable (never happens)
-            bv = INF
-        new_f = bv if solved else max(n.f, bv)
+        if best is None:
+            solved = False
+        elif best.kind == ATTEMPT:
+            solved = best.child.solved and best.blocked.solved  # type: ignore[union-attr]
+        elif best.kind == MOVE:
+            solved = best.child.solved  # type: ignore[union-attr]
+        else:
+            solved = True
+        new_f = bv if solved else (bv if bv > n.f else n.f)
         changed = new_f != n.f or solved != n.solved or best is not n.best
         n.f, n.best, n.solved = new_f, best, solved
         return changed
