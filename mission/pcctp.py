@@ -44,6 +44,7 @@ its known-graph tour is solved at once: no attempt can beat the lower bound.
 
 from __future__ import annotations
 
+import gc
 import math
 import time
 from dataclasses import dataclass, field
@@ -243,6 +244,7 @@ class Plan:
     groups: list[tuple[Tours, float, list[tuple[int, float]]]]
     bmin: list[float] | None
     d: np.ndarray
+    rows: dict[int, Any] = field(default_factory=dict)  # per key node: cached tour rows
 
 
 @dataclass
@@ -515,17 +517,22 @@ class Problem:
     def evaluate(self, a: int, s: int, pl: Plan) -> tuple[float, bool]:
         """(lower bound, exact?) for state (a, s) under information ``pl``; see the module
         docstring. Pure Python over cached rows: this runs once per created state."""
+        rows = pl.rows.get(a)
+        if rows is None:
+            rows = (pl.opt.rowlist(a), [(t.rowlist(a), pg, zl) for t, pg, zl in pl.groups],
+                    pl.known.rowlist(a))
+            pl.rows[a] = rows
+        opt_row, groups, known_row = rows
         r = pl.reach_k & ~s
         pending = pl.pend_all & ~s
-        h1 = pl.opt.rowlist(a)[r]
+        h1 = opt_row[r]
         if pl.exact_opt:
             return h1, not pending
+        h = 0.0
         if pending:
             bm = pl.bmin
             floor = h1 if bm is None or bm[a] < h1 else bm[a]
-            h = 0.0
-            for tours, _pg, zl in pl.groups:
-                row = tours.rowlist(a)
+            for row, _pg, zl in groups:
                 base = row[r]
                 if base < floor:
                     base = floor
@@ -533,12 +540,11 @@ class Problem:
                     q = z & ~s
                     h += pz * (row[r | q] if q else base)
             return (h if h > floor else floor), False
-        h = 0.0
-        for tours, pg, _zl in pl.groups:
-            h += pg * tours.rowlist(a)[r]
+        for row, pg, _zl in groups:
+            h += pg * row[r]
         if h < h1:
             h = h1
-        ub = pl.known.rowlist(a)[r]
+        ub = known_row[r]
         if ub <= h + EPS * max(1.0, ub):
             return ub, True
         return h, False
@@ -671,12 +677,11 @@ class AOStar:
         self._ss = self._sa + p.n_t
         self._st = self._ss + p.k
 
-    def node(self, a: int, s: int, tm: int, um: int) -> OrNode:
+    def node(self, a: int, s: int, pl: Plan) -> OrNode:
         """The unique node of a state, created with its heuristic bound on first sight."""
-        key = a | s << self._sa | tm << self._ss | um << self._st
+        key = a | s << self._sa | pl.tm << self._ss | pl.um << self._st
         n = self.nodes.get(key)
         if n is None:
-            pl = self.p.plan(tm, um)
             f, exact = self.p.evaluate(a, s, pl)
             n = OrNode(a, s, pl, f, solved=exact, tour=exact)
             self.nodes[key] = n
@@ -697,7 +702,7 @@ class AOStar:
         while rr:
             if rr & 1:
                 t = j + 1
-                acts.append(Action(MOVE, t, da[t], child=self.node(t, s | (1 << j), tm, um)))
+                acts.append(Action(MOVE, t, da[t], child=self.node(t, s | (1 << j), pl)))
             rr >>= 1
             j += 1
         amb = p.all_edges & ~tm & ~um
@@ -708,6 +713,8 @@ class AOStar:
             # opening it changes no distance or reachability, so attempting it is dominated.
             if amb >> e & 1 and d[p.eu[e], p.ev[e]] > p.elen[e]:
                 pe = p.ep[e]
+                pl_t = p.plan(tm | (1 << e), um)
+                pl_b = p.plan(tm, um | (1 << e))
                 for u, v in ((p.eu[e], p.ev[e]), (p.ev[e], p.eu[e])):
                     cu = da[u]
                     if cu == INF:
@@ -716,8 +723,8 @@ class AOStar:
                     s2 = s1 | (1 << (v - 1)) if 1 <= v <= n_t else s1
                     acts.append(Action(
                         ATTEMPT, u, cu, e,
-                        self.node(v, s2, tm | (1 << e), um),
-                        self.node(u, s1, tm, um | (1 << e)),
+                        self.node(v, s2, pl_t),
+                        self.node(u, s1, pl_b),
                         pe, 1.0 - pe, p.elen[e], p.ecb[e],
                     ))
             e += 1
@@ -800,7 +807,7 @@ class AOStar:
 
     def run(self) -> tuple[OrNode, bool]:
         p = self.p
-        root = self.node(p.a0, p.s0, p.tm0, p.um0)
+        root = self.node(p.a0, p.s0, p.plan(p.tm0, p.um0))
         cfg = self.config
         t_end = None if cfg.time_limit_s is None else time.perf_counter() + cfg.time_limit_s
         while not root.solved:
