@@ -44,7 +44,6 @@ its known-graph tour is solved at once: no attempt can beat the lower bound.
 
 from __future__ import annotations
 
-import gc
 import math
 import time
 from dataclasses import dataclass, field
