@@ -4,6 +4,7 @@
     asv up --stack FILE [--host H] [--time-scale N] supervised stack with restart/backoff
     asv status [--once S]                           live table of health/*
     asv topic list|echo|hz|pub ...                  inspect the bus
+    asv mission solve|bench ...                     offline mission planning (PCCTP)
     asv demo                                        the main job (see README)
 
 Bus flags (``--vehicle``, ``--connect``) default to ``$ASV_VEHICLE`` and
@@ -32,6 +33,7 @@ SERVICES = (
     "webui",
 )
 STACKS = Path(__file__).with_name("stacks")
+TOOLS = {"mission": "mission.cli"}  # `asv mission ...` → mission.cli.main
 
 
 def entry_point(name: str) -> Callable[[list[str]], int] | None:
@@ -128,6 +130,7 @@ def build_parser() -> argparse.ArgumentParser:
     for p in (tl, te, th, tpub):
         _bus_args(p)
 
+    sub.add_parser("mission", help="offline mission planning: solve, bench (asv mission -h)")
     demo = sub.add_parser("demo", help="the main job on embedded defaults")
     demo.add_argument(
         "--duration",
@@ -200,6 +203,9 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "run":
         return cmd_run(argv[1:])
+    if argv and argv[0] in TOOLS:
+        # Offline tool groups live beside common/ and are imported only when asked for.
+        return int(importlib.import_module(TOOLS[argv[0]]).main(argv[1:]) or 0)
     args = build_parser().parse_args(argv)
     try:
         clock.configure()

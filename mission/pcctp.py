@@ -191,8 +191,11 @@ class Action:
     def value(self) -> float:
         """Expected cost of the action given its children's current bounds."""
         if self.kind == ATTEMPT:
-            return (self.cost + self.q * (self.len_t + self.child.f)  # type: ignore[union-attr]
-                    + self.p * (self.cost_b + self.blocked.f))  # type: ignore[union-attr]
+            return (
+                self.cost
+                + self.q * (self.len_t + self.child.f)  # type: ignore[union-attr]
+                + self.p * (self.cost_b + self.blocked.f)
+            )  # type: ignore[union-attr]
         if self.kind == MOVE:
             return self.cost + self.child.f  # type: ignore[union-attr]
         return self.cost
@@ -324,8 +327,10 @@ class Problem:
         self.label = [int(np.argmax(fin[i])) for i in range(len(key))]
         # Influence of an edge on distances: p_block times the detour it saves (capped).
         span = float(np.max(self.d0[np.isfinite(self.d0)], initial=1.0)) * 2.0 + 1.0
-        self.score = [p * min(span, float(self.d0[u, v]) - ln)
-                      for p, u, v, ln in zip(self.ep, self.eu, self.ev, self.elen, strict=True)]
+        self.score = [
+            p * min(span, float(self.d0[u, v]) - ln)
+            for p, u, v, ln in zip(self.ep, self.eu, self.ev, self.elen, strict=True)
+        ]
         self.clairvoyant = clairvoyant
         self.tm0, self.um0, self.s0, self.a0 = self._initial(state)
 
@@ -399,8 +404,9 @@ class Problem:
         if r is None:
             lab, eu, ev = self.label, self.eu, self.ev
             comp = 1 << lab[0]
-            edges = [(1 << lab[eu[e]], 1 << lab[ev[e]]) for e in range(self.k)
-                     if open_mask >> e & 1]
+            edges = [
+                (1 << lab[eu[e]], 1 << lab[ev[e]]) for e in range(self.k) if open_mask >> e & 1
+            ]
             grown = True
             while grown:
                 grown = False
@@ -469,8 +475,13 @@ class Problem:
             sel = gkey == g
             zs, inv = np.unique(z[sel], return_inverse=True)
             pz = np.bincount(inv, weights=probs[sel], minlength=len(zs))
-            out.append((int(tm | g | rest), float(pz.sum()),
-                        [(int(zz), float(pp)) for zz, pp in zip(zs, pz, strict=True)]))
+            out.append(
+                (
+                    int(tm | g | rest),
+                    float(pz.sum()),
+                    [(int(zz), float(pp)) for zz, pp in zip(zs, pz, strict=True)],
+                )
+            )
         return out
 
     def boundary_bound(self, tm: int, um: int) -> list[float] | None:
@@ -502,10 +513,16 @@ class Problem:
             pend = self.reach(opt) & ~reach_k
             exact_opt = opt == tm
             pl = Plan(
-                tm=tm, um=um, reach_k=reach_k, pend_all=pend,
-                opt=self.tours(opt), known=self.tours(tm), exact_opt=exact_opt,
-                groups=[] if exact_opt else [
-                    (self.tours(m), pg, zl) for m, pg, zl in self.outcomes(tm, um)],
+                tm=tm,
+                um=um,
+                reach_k=reach_k,
+                pend_all=pend,
+                opt=self.tours(opt),
+                known=self.tours(tm),
+                exact_opt=exact_opt,
+                groups=[]
+                if exact_opt
+                else [(self.tours(m), pg, zl) for m, pg, zl in self.outcomes(tm, um)],
                 bmin=self.boundary_bound(tm, um) if pend else None,
                 d=self.dist(tm),
             )
@@ -518,8 +535,11 @@ class Problem:
         docstring. Pure Python over cached rows: this runs once per created state."""
         rows = pl.rows.get(a)
         if rows is None:
-            rows = (pl.opt.rowlist(a), [(t.rowlist(a), pg, zl) for t, pg, zl in pl.groups],
-                    pl.known.rowlist(a))
+            rows = (
+                pl.opt.rowlist(a),
+                [(t.rowlist(a), pg, zl) for t, pg, zl in pl.groups],
+                pl.known.rowlist(a),
+            )
             pl.rows[a] = rows
         opt_row, groups, known_row = rows
         r = pl.reach_k & ~s
@@ -569,8 +589,11 @@ class Problem:
             keyt = (n.a, n.s, n.tm, n.um)
             if keyt in ids:
                 return ids[keyt]
-            state = {"at": self.key[n.a], "visited": self.visited_ids(n.s),
-                     "info": self.info_str(n.tm, n.um)}
+            state = {
+                "at": self.key[n.a],
+                "visited": self.visited_ids(n.s),
+                "info": self.info_str(n.tm, n.um),
+            }
             if n.tour or n.best is None:
                 return emit_tour(n, state, keyt)
             act = n.best
@@ -579,16 +602,27 @@ class Problem:
             ids[keyt] = nid
             to = self.key[act.node]
             if act.kind == HOME:
-                node["action"] = {"kind": "home", "to": self.graph.start, "edge_id": -1,
-                                  "cost": act.cost}
+                node["action"] = {
+                    "kind": "home",
+                    "to": self.graph.start,
+                    "edge_id": -1,
+                    "cost": act.cost,
+                }
             elif act.kind == MOVE:
                 node["action"] = {"kind": "move", "to": to, "edge_id": -1, "cost": act.cost}
                 node["next"] = emit(act.child)  # type: ignore[arg-type]
             else:
-                node["action"] = {"kind": "attempt", "to": to, "edge_id": act.edge,
-                                  "cost": act.cost}
-                and_node: dict[str, Any] = {"kind": "and", "edge_id": act.edge,
-                                            "p_traversable": 1.0 - act.p}
+                node["action"] = {
+                    "kind": "attempt",
+                    "to": to,
+                    "edge_id": act.edge,
+                    "cost": act.cost,
+                }
+                and_node: dict[str, Any] = {
+                    "kind": "and",
+                    "edge_id": act.edge,
+                    "p_traversable": 1.0 - act.p,
+                }
                 node["next"] = new(and_node)
                 and_node["traversable"] = emit(act.child)  # type: ignore[arg-type]
                 and_node["blocked"] = emit(act.blocked)  # type: ignore[arg-type]
@@ -603,14 +637,21 @@ class Problem:
             prev: dict[str, Any] | None = None
             cur, s = n.a, n.s
             for j in [*order, None]:
-                st = {"at": self.key[cur], "visited": self.visited_ids(s),
-                      "info": state["info"]}
+                st = {"at": self.key[cur], "visited": self.visited_ids(s), "info": state["info"]}
                 if j is None:
-                    act = {"kind": "home", "to": self.graph.start, "edge_id": -1,
-                           "cost": float(d[cur, 0])}
+                    act = {
+                        "kind": "home",
+                        "to": self.graph.start,
+                        "edge_id": -1,
+                        "cost": float(d[cur, 0]),
+                    }
                 else:
-                    act = {"kind": "move", "to": self.graph.targets[j], "edge_id": -1,
-                           "cost": float(d[cur, j + 1])}
+                    act = {
+                        "kind": "move",
+                        "to": self.graph.targets[j],
+                        "edge_id": -1,
+                        "cost": float(d[cur, j + 1]),
+                    }
                 nid = new({"kind": "or", "state": st, "action": act, "next": None})
                 if prev is not None:
                     prev["next"] = nid
@@ -627,8 +668,7 @@ class Problem:
         for node in nodes:
             if node["kind"] == "or":
                 node["action"]["via"] = self.via(node)
-        return {"expected_cost": expected, "lower_bound": expected, "root": root_id,
-                "nodes": nodes}
+        return {"expected_cost": expected, "lower_bound": expected, "root": root_id, "nodes": nodes}
 
     def via(self, node: dict[str, Any]) -> list[int]:
         """Intermediate node ids of the action's shortest known-open path (graph node ids)."""
@@ -720,12 +760,20 @@ class AOStar:
                         continue
                     s1 = s | (1 << (u - 1)) if 1 <= u <= n_t else s
                     s2 = s1 | (1 << (v - 1)) if 1 <= v <= n_t else s1
-                    acts.append(Action(
-                        ATTEMPT, u, cu, e,
-                        self.node(v, s2, pl_t),
-                        self.node(u, s1, pl_b),
-                        pe, 1.0 - pe, p.elen[e], p.ecb[e],
-                    ))
+                    acts.append(
+                        Action(
+                            ATTEMPT,
+                            u,
+                            cu,
+                            e,
+                            self.node(v, s2, pl_t),
+                            self.node(u, s1, pl_b),
+                            pe,
+                            1.0 - pe,
+                            p.elen[e],
+                            p.ecb[e],
+                        )
+                    )
             e += 1
         if not r and not pending:
             acts.append(Action(HOME, 0, da[0]))
@@ -745,8 +793,11 @@ class AOStar:
         for act in n.actions:  # type: ignore[union-attr]
             k = act.kind
             if k == ATTEMPT:
-                v = (act.cost + act.q * (act.len_t + act.child.f)  # type: ignore[union-attr]
-                     + act.p * (act.cost_b + act.blocked.f))  # type: ignore[union-attr]
+                v = (
+                    act.cost
+                    + act.q * (act.len_t + act.child.f)  # type: ignore[union-attr]
+                    + act.p * (act.cost_b + act.blocked.f)
+                )  # type: ignore[union-attr]
             elif k == MOVE:
                 v = act.cost + act.child.f  # type: ignore[union-attr]
             else:

@@ -1,0 +1,203 @@
+"""``asv mission ...``: the offline mission planner's commands.
+
+    asv mission solve GRAPH -o POLICY [--time-limit S]
+    asv mission bench INSTANCES.jsonl [--json] [--time-limit S] [--limit N]
+
+``solve`` writes a policy file (the expected cost and the action DAG); a
+malformed graph is refused with the reason and nothing is written. ``bench``
+solves each instance of a JSON-lines file in this process, one after the
+other with nothing cached across instances, and reports per instance
+``name``, ``status``, ``expected_cost``, ``seconds`` (from the parsed
+instance to the cost, preprocessing included) and ``expansions``, then a
+``summary`` line. Keys such as ``reference`` or ``optimal`` on the input
+lines are carried along for comparison but never read by the solver.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+from pathlib import Path
+from typing import Any
+
+from common.fileio import atomic_write_json
+from mission.graph import GraphError, MissionGraph, load_instances
+from mission.pcctp import SolverConfig, SolverError, solve
+
+POLICY_VERSION = 1
+
+
+def policy_document(graph: MissionGraph, sol: Any) -> dict[str, Any]:
+    """The policy file: version, graph inline, costs, solver counters and the DAG."""
+    pol = sol.policy()
+    return {
+        "version": POLICY_VERSION,
+        "graph": graph.to_dict(),
+        "expected_cost": pol["expected_cost"],
+        "lower_bound": pol["lower_bound"],
+        "solver": {
+            "name": "pcctp-ao*",
+            "expansions": sol.expansions,
+            "states": sol.states,
+            "seconds": sol.seconds,
+        },
+        "root": pol["root"],
+        "nodes": pol["nodes"],
+    }
+
+
+def cmd_solve(args: argparse.Namespace) -> int:
+    try:
+        graph = MissionGraph.load(args.graph)
+    except GraphError as e:
+        print(f"asv mission solve: refused: {e}", file=sys.stderr)
+        return 2
+    try:
+        sol = solve(graph, config=SolverConfig(time_limit_s=args.time_limit))
+    except SolverError as e:
+        print(f"asv mission solve: {e}", file=sys.stderr)
+        return 2
+    if sol.status != "ok":
+        print(
+            f"asv mission solve: no policy within {args.time_limit} s "
+            f"({sol.expansions} expansions, lower bound {sol.lower_bound:.1f} m)",
+            file=sys.stderr,
+        )
+        return 1
+    out = args.output or Path(
+        str(args.graph).removesuffix(".json").removesuffix(".graph") + ".policy.json"
+    )
+    atomic_write_json(out, policy_document(graph, sol))
+    print(
+        f"expected cost {sol.expected_cost:.3f} m, {len(sol.policy()['nodes'])} policy nodes, "
+        f"{sol.expansions} expansions, {sol.seconds * 1e3:.1f} ms -> {out}",
+        file=sys.stderr,
+    )
+    return 0
+
+
+def bench_instance(graph: MissionGraph, time_limit: float | None) -> dict[str, Any]:
+    """Solve one instance; the result line of ``asv mission bench``."""
+    sol = solve(graph, config=SolverConfig(time_limit_s=time_limit))
+    return {
+        "name": graph.name,
+        "status": sol.status,
+        "expected_cost": sol.expected_cost,
+        "seconds": sol.seconds,
+        "expansions": sol.expansions,
+    }
+
+
+def percentile(values: list[float], q: float) -> float:
+    """Linear-interpolation percentile (q in [0, 100]) of a non-empty list."""
+    xs = sorted(values)
+    if len(xs) == 1:
+        return xs[0]
+    pos = (len(xs) - 1) * q / 100.0
+    lo = int(pos)
+    hi = min(lo + 1, len(xs) - 1)
+    return xs[lo] + (xs[hi] - xs[lo]) * (pos - lo)
+
+
+def summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    secs = [r["seconds"] for r in rows]
+    solved = sum(r["status"] == "ok" for r in rows)
+    if not secs:
+        return {"n": 0, "solved": 0, "median_s": None, "p90_s": None, "p99_s": None, "max_s": None}
+    return {
+        "n": len(rows),
+        "solved": solved,
+        "median_s": statistics.median(secs),
+        "p90_s": percentile(secs, 90),
+        "p99_s": percentile(secs, 99),
+        "max_s": max(secs),
+    }
+
+
+def run_bench(
+    path: Path, time_limit: float | None, limit: int | None = None, emit: Any = None
+) -> list[dict[str, Any]]:
+    """Solve every instance of ``path``; ``emit(row, extra)`` is called after each."""
+    rows = []
+    for i, graph in enumerate(load_instances(path)):
+        if limit is not None and i >= limit:
+            break
+        row = bench_instance(graph, time_limit)
+        rows.append(row)
+        if emit is not None:
+            emit(row, graph.extra)
+    return rows
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    bar = tqdm(desc="pcctp", unit="inst", file=sys.stderr, disable=args.quiet)
+
+    def emit(row: dict[str, Any], extra: dict[str, Any]) -> None:
+        bar.update(1)
+        if args.json:
+            print(json.dumps(row), flush=True)
+        else:
+            ref = extra.get("reference", {}).get("expected_cost")
+            cost = "-" if row["expected_cost"] is None else f"{row['expected_cost']:.3f}"
+            bar.write(
+                f"{row['name']:32s} {row['status']:8s} {cost:>14s} "
+                f"{row['seconds']:9.4f} s {row['expansions']:8d} exp"
+                + (f"  (reference {ref:.3f})" if ref is not None else "")
+            )
+
+    try:
+        rows = run_bench(args.instances, args.time_limit, args.limit, emit)
+    except GraphError as e:
+        bar.close()
+        print(f"asv mission bench: refused: {e}", file=sys.stderr)
+        return 2
+    bar.close()
+    summ = summary(rows)
+    print(
+        json.dumps({"summary": summ})
+        if args.json
+        else "summary: " + ", ".join(f"{k}={v}" for k, v in summ.items()),
+        flush=True,
+    )
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="asv mission",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    s = sub.add_parser("solve", help="solve a mission graph exactly; write the policy")
+    s.add_argument("graph", type=Path)
+    s.add_argument(
+        "-o",
+        "--output",
+        type=Path,
+        default=None,
+        help="policy file (default: GRAPH with .policy.json)",
+    )
+    s.add_argument("--time-limit", type=float, default=None, help="seconds (default: none)")
+    s.set_defaults(fn=cmd_solve)
+    b = sub.add_parser("bench", help="solve every instance of a JSON-lines file")
+    b.add_argument("instances", type=Path)
+    b.add_argument("--json", action="store_true", help="one JSON line per instance + summary")
+    b.add_argument("--time-limit", type=float, default=20.0, help="seconds per instance")
+    b.add_argument("--limit", type=int, default=None, help="only the first N instances")
+    b.add_argument("--quiet", action="store_true", help="no progress bar")
+    b.set_defaults(fn=cmd_bench)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return int(args.fn(args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
