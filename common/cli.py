@@ -135,9 +135,10 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument(
         "--duration",
         type=float,
-        default=6.0,
+        default=5.0,
         help="seconds the stack runs before the status table is printed",
     )
+    demo.add_argument("--out", default="out", help="folder for the demo's files (default out/)")
     return ap
 
 
@@ -176,13 +177,30 @@ def cmd_up(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    """Until the offline pipeline lands: run the bundled stack, then print ``asv status``."""
+    """The main job so far: plan the bundled example lake exactly (``asv mission solve``),
+    then run the bundled local stack for a few seconds and print ``asv status``."""
     import time
 
     from common import bustools
     from common.bus import Bus, BusConfig
     from common.supervisor import Supervisor, load_stack
 
+    example = Path(__file__).resolve().parents[1] / "mission" / "examples" / "lake.graph.json"
+    out = Path(args.out)
+    print(f"== 1/2 offline: solving {example.name} exactly (PCCTP-AO*)", flush=True)
+    rc = int(
+        importlib.import_module("mission.cli").main(
+            ["solve", str(example), "-o", str(out / "example-lake.policy.json")]
+        )
+        or 0
+    )
+    if rc:
+        return rc
+    print(f"   policy written to {out / 'example-lake.policy.json'}", flush=True)
+    print(
+        f"== 2/2 onboard: the bundled local stack for {args.duration:g} s, then asv status",
+        flush=True,
+    )
     stack = load_stack(STACKS / "local.toml")
     sup = Supervisor(stack)
     sup.start()

@@ -107,3 +107,18 @@ def test_bench_refuses_bad_line(tmp_path: Path) -> None:
     f = write(tmp_path, "inst.jsonl", json.dumps(GRAPH) + "\n{\n")
     r = run_asv("mission", "bench", str(f), "--json", "--quiet")
     assert r.returncode == 2 and "line 2" in r.stderr
+
+
+def test_bundled_example_lake_solves_to_the_oracle_value(tmp_path: Path) -> None:
+    """The demo's example graph is valid and the solver's cost agrees with the brute force."""
+    from helpers import ROOT
+
+    from mission import oracle
+    from mission.graph import MissionGraph
+
+    src = ROOT / "mission/examples/lake.graph.json"
+    out = tmp_path / "lake.policy.json"
+    r = run_asv("mission", "solve", str(src), "-o", str(out))
+    assert r.returncode == 0, r.stderr
+    cost = json.loads(out.read_text())["expected_cost"]
+    assert cost == pytest.approx(oracle.solve(MissionGraph.load(src)), rel=1e-9)
