@@ -349,6 +349,11 @@ class Problem:
             if len(info) != self.k or set(info) - set("ATU"):
                 raise SolverError(f"state.info must be {self.k} letters of A/T/U, got {info!r}")
             for e, c in enumerate(info):
+                if (c == "T" and self.ep[e] >= 1.0) or (c == "U" and self.ep[e] <= 0.0):
+                    raise SolverError(
+                        f"state.info[{e}] = {c!r} contradicts p_block {self.ep[e]:g} of "
+                        f"stochastic edge {e}"
+                    )
                 if c == "T":
                     tm |= 1 << e
                     um &= ~(1 << e)
