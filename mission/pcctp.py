@@ -321,6 +321,7 @@ class Problem:
         self._tours_by_mask: dict[int, Tours] = {}
         self._reach: dict[int, int] = {}
         self._plans: dict[tuple[int, int], Plan] = {}
+        self._paths: dict[tuple[str, int], dict[int, list[int]]] = {}
         self._reach_all: np.ndarray | None = None
         # Deterministic component label of each key node (index of its first member).
         fin = np.isfinite(self.d0)
@@ -677,22 +678,35 @@ class Problem:
 
     def via(self, node: dict[str, Any]) -> list[int]:
         """Intermediate node ids of the action's shortest known-open path (graph node ids)."""
-        import networkx as nx
-
-        info = node["state"]["info"]
-        g = nx.Graph()
-        g.add_nodes_from(range(self.graph.n_nodes))
-        for e in self.graph.edges:
-            if not g.has_edge(e.u, e.v) or g[e.u][e.v]["w"] > e.length:
-                g.add_edge(e.u, e.v, w=e.length)
-        for i, e in enumerate(self.graph.stochastic_edges):
-            if info[i] == "T" and (not g.has_edge(e.u, e.v) or g[e.u][e.v]["w"] > e.length):
-                g.add_edge(e.u, e.v, w=e.length)
         src, dst = node["state"]["at"], node["action"]["to"]
         if src == dst:
             return []
-        path = nx.dijkstra_path(g, src, dst, weight="w")
-        return [int(x) for x in path[1:-1]]
+        paths = self._paths.get((node["state"]["info"], src))
+        if paths is None:
+            import networkx as nx
+
+            paths = nx.single_source_dijkstra_path(
+                self.known_graph(node["state"]["info"]), src, weight="w"
+            )
+            self._paths[(node["state"]["info"], src)] = paths
+        return [int(x) for x in paths[dst][1:-1]]
+
+    def known_graph(self, info: str) -> Any:
+        """networkx graph of the deterministic edges plus the edges known traversable."""
+        import networkx as nx
+
+        g = nx.Graph()
+        g.add_nodes_from(range(self.graph.n_nodes))
+        known = [(e.u, e.v, e.length) for e in self.graph.edges]
+        known += [
+            (e.u, e.v, e.length)
+            for i, e in enumerate(self.graph.stochastic_edges)
+            if info[i] == "T"
+        ]
+        for u, v, w in known:
+            if not g.has_edge(u, v) or g[u][v]["w"] > w:
+                g.add_edge(u, v, w=w)
+        return g
 
 
 class _SharedTours(Tours):
