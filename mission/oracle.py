@@ -165,6 +165,15 @@ def solve(
     else:
         at, visited_in, info = state
         visited = frozenset(visited_in)
+        # A sure edge is known whatever the letter says (as at the start): 'A' on a
+        # p_block 0 edge means 'T', on a p_block 1 edge 'U'.
+        info = (
+            "".join(
+                ("T" if e.p_block == 0 else "U" if e.p_block == 1 else c) if c == AMBIGUOUS else c
+                for c, e in zip(info, graph.stochastic_edges, strict=False)
+            )
+            + info[len(graph.stochastic_edges) :]
+        )
     oracle.check_state(at, visited, info)
     return oracle.value(at, visited, info)
 

@@ -13,7 +13,9 @@ in the optimistic graph (deterministic + edges not known blocked): targets cut
 off by blocked edges are given up. The solver minimises the expected distance.
 
 Edges with p_block = 0 are known traversable from the start and edges with
-p_block = 1 known blocked (a sure outcome needs no attempt).
+p_block = 1 known blocked (a sure outcome needs no attempt); a mid-mission
+state's 'A' on such an edge means the same, and 'T'/'U' contradicting it is
+refused.
 
 Search (PCCTP-AO*, paper Sec. III): OR nodes are states with actions "go to an
 unvisited reachable target", "go to an endpoint of an ambiguous edge and

@@ -28,7 +28,7 @@ from mission.graph import MissionGraph, load_instances
 from mission.pcctp import MissionState, SolverConfig, SolverError, solve
 
 REL = 1e-9
-N_GRAPHS = 400
+N_GRAPHS = 600
 CHUNK = 50
 BENCH = Path(__file__).resolve().parents[2].parent / "shared" / "bench" / "pcctp-dev.jsonl"
 
@@ -109,8 +109,13 @@ def random_instance(seed: int) -> dict[str, Any]:
         others = [x for x in range(n) if x != t]
         for _ in range(rng.randint(1, 5 - len(sto))):
             sto.append({"u": t, "v": rng.choice(others), "length": _length(rng), "p_block": 1.0})
-    return {"n_nodes": n, "start": start, "targets": targets, "edges": edges,
-            "stochastic_edges": sto}
+    return {
+        "n_nodes": n,
+        "start": start,
+        "targets": targets,
+        "edges": edges,
+        "stochastic_edges": sto,
+    }
 
 
 INSTANCES = [random_instance(seed) for seed in range(N_GRAPHS)]
@@ -231,10 +236,19 @@ def test_generator_covers_the_special_cases() -> None:
         for f in features(d):
             counts[f] = counts.get(f, 0) + 1
     wanted = [
-        "det+det parallel", "stoch+stoch parallel", "det+stoch parallel", "p_block 0",
-        "p_block 1", "zero length", "cost_blocked != length", "cost_blocked 0",
-        "target disconnected", "target only behind p=1", "target adjacent to start",
-        "no targets", "no stochastic edges",
+        "det+det parallel",
+        "stoch+stoch parallel",
+        "det+stoch parallel",
+        "p_block 0",
+        "p_block 1",
+        "zero length",
+        "cost_blocked != length",
+        "cost_blocked 0",
+        "target disconnected",
+        "target only behind p=1",
+        "target adjacent to start",
+        "no targets",
+        "no stochastic edges",
     ]
     thin = {f: counts.get(f, 0) for f in wanted if counts.get(f, 0) < 10}
     assert not thin, f"special cases seen in fewer than 10 of {N_GRAPHS} graphs: {thin}"
@@ -253,8 +267,9 @@ def test_matches_oracle_from_start(idx: range) -> None:
         want = oracle_value(g)
         assert sol.status == "ok"
         if not close(sol.expected_cost, want):
-            bad.append(f"seed {i}: solver {sol.expected_cost!r} oracle {want!r}: "
-                       + describe(INSTANCES[i]))
+            bad.append(
+                f"seed {i}: solver {sol.expected_cost!r} oracle {want!r}: " + describe(INSTANCES[i])
+            )
     assert not bad, f"{len(bad)} mismatch(es):\n" + "\n".join(bad[:5])
 
 
@@ -270,8 +285,10 @@ def test_matches_oracle_mid_mission(idx: range) -> None:
             want = oracle_value(g, state)
             assert sol.status == "ok"
             if not close(sol.expected_cost, want):
-                bad.append(f"seed {i}: solver {sol.expected_cost!r} oracle {want!r}: "
-                           + describe(INSTANCES[i], state))
+                bad.append(
+                    f"seed {i}: solver {sol.expected_cost!r} oracle {want!r}: "
+                    + describe(INSTANCES[i], state)
+                )
     assert not bad, f"{len(bad)} mismatch(es):\n" + "\n".join(bad[:5])
 
 
@@ -315,8 +332,10 @@ class PolicyChecker:
 
     def hop(self, info: str, a: int, b: int) -> float:
         """Shortest single known-open edge between a and b (inf if there is none)."""
-        links = [*self.g.edges, *(e for e, c in zip(self.g.stochastic_edges, info, strict=True)
-                                  if c == "T")]
+        links = [
+            *self.g.edges,
+            *(e for e, c in zip(self.g.stochastic_edges, info, strict=True) if c == "T"),
+        ]
         return min((e.length for e in links if {e.u, e.v} == {a, b}), default=math.inf)
 
     def or_node(self, nid: int) -> dict[str, Any]:
@@ -357,7 +376,8 @@ class PolicyChecker:
         if act["kind"] == "home":
             assert to == self.g.start and node["next"] is None, node
             hopeful = nx.node_connected_component(
-                open_graph(self.g, info, optimistic=True), self.g.start)
+                open_graph(self.g, info, optimistic=True), self.g.start
+            )
             missed = {t for t in self.targets if t in hopeful and t not in visited}
             assert not missed, ("home with reachable targets unvisited", missed, node)
             self.homes += 1
@@ -424,9 +444,13 @@ def test_policy_of_a_hand_worked_instance() -> None:
     # Target 1 across pinch e0 = 0-1 (10 m, p 0.3) or round 0-2-1 (2 x 20 m). Attempt from 0:
     # open (0.7): 10 there, 10 back; blocked (0.3): 10 lost, then 40 + 40 round the detour.
     # 0.7 * 20 + 0.3 * 90 = 41 < 80 for the detour alone.
-    d = {"n_nodes": 3, "start": 0, "targets": [1],
-         "edges": [{"u": 0, "v": 2, "length": 20.0}, {"u": 2, "v": 1, "length": 20.0}],
-         "stochastic_edges": [{"u": 0, "v": 1, "length": 10.0, "p_block": 0.3}]}
+    d = {
+        "n_nodes": 3,
+        "start": 0,
+        "targets": [1],
+        "edges": [{"u": 0, "v": 2, "length": 20.0}, {"u": 2, "v": 1, "length": 20.0}],
+        "stochastic_edges": [{"u": 0, "v": 1, "length": 10.0, "p_block": 0.3}],
+    }
     g = MissionGraph.from_dict(d)
     assert solve(g).expected_cost == pytest.approx(41.0, rel=1e-12)
     policy = solve(g).policy()
@@ -469,7 +493,9 @@ def test_benchmark_optima() -> None:
 BAD_GRAPH = {
     # 0 start; 1 target (det); 2 target behind ambiguous e0; 3 behind p=1 e1; 4 isolated;
     # e2 = 0-1 surely open.
-    "n_nodes": 5, "start": 0, "targets": [1, 2],
+    "n_nodes": 5,
+    "start": 0,
+    "targets": [1, 2],
     "edges": [{"u": 0, "v": 1, "length": 3.0}],
     "stochastic_edges": [
         {"u": 1, "v": 2, "length": 4.0, "p_block": 0.4},
@@ -526,15 +552,24 @@ def test_expansion_limit_times_out() -> None:
     # Three targets, each behind its own uncertain pinch with a long detour: no single
     # expansion of the root can settle which pinch to try first.
     d = {
-        "n_nodes": 7, "start": 0, "targets": [1, 2, 3],
-        "edges": [{"u": 0, "v": 4, "length": 30.0}, {"u": 4, "v": 1, "length": 30.0},
-                  {"u": 0, "v": 5, "length": 30.0}, {"u": 5, "v": 2, "length": 30.0},
-                  {"u": 0, "v": 6, "length": 30.0}, {"u": 6, "v": 3, "length": 30.0},
-                  {"u": 1, "v": 2, "length": 25.0}],
-        "stochastic_edges": [{"u": 0, "v": 1, "length": 5.0, "p_block": 0.5},
-                             {"u": 0, "v": 2, "length": 6.0, "p_block": 0.4},
-                             {"u": 0, "v": 3, "length": 7.0, "p_block": 0.3},
-                             {"u": 1, "v": 3, "length": 8.0, "p_block": 0.2}],
+        "n_nodes": 7,
+        "start": 0,
+        "targets": [1, 2, 3],
+        "edges": [
+            {"u": 0, "v": 4, "length": 30.0},
+            {"u": 4, "v": 1, "length": 30.0},
+            {"u": 0, "v": 5, "length": 30.0},
+            {"u": 5, "v": 2, "length": 30.0},
+            {"u": 0, "v": 6, "length": 30.0},
+            {"u": 6, "v": 3, "length": 30.0},
+            {"u": 1, "v": 2, "length": 25.0},
+        ],
+        "stochastic_edges": [
+            {"u": 0, "v": 1, "length": 5.0, "p_block": 0.5},
+            {"u": 0, "v": 2, "length": 6.0, "p_block": 0.4},
+            {"u": 0, "v": 3, "length": 7.0, "p_block": 0.3},
+            {"u": 1, "v": 3, "length": 8.0, "p_block": 0.2},
+        ],
     }
     g = MissionGraph.from_dict(d)
     full = solve(g)
@@ -547,3 +582,28 @@ def test_expansion_limit_times_out() -> None:
     assert sol.lower_bound <= full.expected_cost * (1 + REL)
     with pytest.raises(SolverError):
         sol.policy()
+
+
+def test_ambiguous_letter_on_sure_edges_means_known() -> None:
+    """'A' on a p_block 1 edge is the same as 'U' (the target behind it is surely cut off:
+    cost 0), and on a p_block 0 edge the same as 'T' (5 there, 5 back: cost 10); both the
+    solver and the oracle read it so."""
+    from mission import oracle as orc
+    from mission.graph import MissionGraph
+    from mission.pcctp import MissionState, solve
+
+    for p, expected in ((1.0, 0.0), (0.0, 10.0)):
+        g = MissionGraph.from_dict(
+            {
+                "n_nodes": 2,
+                "start": 0,
+                "targets": [1],
+                "edges": [],
+                "stochastic_edges": [
+                    {"u": 0, "v": 1, "length": 5.0, "p_block": p, "kind": "pinch"}
+                ],
+            }
+        )
+        got = solve(g, MissionState(0, frozenset(), "A")).expected_cost
+        assert got == pytest.approx(expected)
+        assert orc.solve(g, (0, frozenset(), "A")) == pytest.approx(expected)
