@@ -171,24 +171,39 @@ MOVE, ATTEMPT, HOME = 0, 1, 2
 KIND_NAMES = {MOVE: "move", ATTEMPT: "attempt", HOME: "home"}
 
 
-@dataclass(slots=True)
 class Action:
     """An OR node's option: MOVE to a target, ATTEMPT an edge from an endpoint, HOME.
 
     An ATTEMPT is the AND node: outcome ``child`` (traversable, probability q, cost
-    ``len_t``) and ``blocked`` (probability p, cost ``cost_b``).
+    ``len_t``) and ``blocked`` (probability p, cost ``cost_b``). ``node`` is the key node
+    moved to (the attempt's endpoint), ``cost`` the travel cost to it.
     """
 
-    kind: int
-    node: int  # key node moved to (the attempt's endpoint for attempts)
-    cost: float  # travel cost to ``node``
-    edge: int = -1
-    child: OrNode | None = None
-    blocked: OrNode | None = None
-    p: float = 0.0
-    q: float = 1.0
-    len_t: float = 0.0
-    cost_b: float = 0.0
+    __slots__ = ("kind", "node", "cost", "edge", "child", "blocked", "p", "q", "len_t", "cost_b")
+
+    def __init__(
+        self,
+        kind: int,
+        node: int,
+        cost: float,
+        edge: int = -1,
+        child: OrNode | None = None,
+        blocked: OrNode | None = None,
+        p: float = 0.0,
+        q: float = 1.0,
+        len_t: float = 0.0,
+        cost_b: float = 0.0,
+    ) -> None:
+        self.kind = kind
+        self.node = node
+        self.cost = cost
+        self.edge = edge
+        self.child = child
+        self.blocked = blocked
+        self.p = p
+        self.q = q
+        self.len_t = len_t
+        self.cost_b = cost_b
 
     def value(self) -> float:
         """Expected cost of the action given its children's current bounds."""
@@ -210,19 +225,25 @@ class Action:
         return ()
 
 
-@dataclass(slots=True, eq=False)
 class OrNode:
-    """A state (a, s, plan.tm, plan.um) with its bound ``f`` (exact once ``solved``)."""
+    """A state (a, s, plan.tm, plan.um) with its bound ``f`` (exact once ``solved``).
 
-    a: int
-    s: int
-    plan: Plan
-    f: float
-    solved: bool = False
-    tour: bool = False  # solved by its known-graph tour (no attempt can help)
-    actions: list[Action] | None = None
-    best: Action | None = None
-    parents: list[OrNode] = field(default_factory=list)
+    A plain slotted class rather than a dataclass: millions are created per solve.
+    ``tour``: solved by its known-graph tour (no attempt can help).
+    """
+
+    __slots__ = ("a", "s", "plan", "f", "solved", "tour", "actions", "best", "parents")
+
+    def __init__(self, a: int, s: int, plan: Plan, f: float, exact: bool) -> None:
+        self.a = a
+        self.s = s
+        self.plan = plan
+        self.f = f
+        self.solved = exact
+        self.tour = exact
+        self.actions: list[Action] | None = None
+        self.best: Action | None = None
+        self.parents: list[OrNode] = []
 
     @property
     def tm(self) -> int:
@@ -743,13 +764,16 @@ class AOStar:
         n = self.nodes.get(key)
         if n is None:
             f, exact = self.p.evaluate(a, s, pl)
-            n = OrNode(a, s, pl, f, solved=exact, tour=exact)
+            n = OrNode(a, s, pl, f, exact)
             self.nodes[key] = n
         return n
 
     def expand(self, n: OrNode) -> None:
+        """Create n's actions and children (new children get their bound), then back up."""
         p = self.p
         self.expansions += 1
+        nodes, evaluate = self.nodes, p.evaluate
+        sa, ss, st = self._sa, self._ss, self._st
         pl = n.plan
         tm, um, s = pl.tm, pl.um, n.s
         d = pl.d
@@ -757,12 +781,22 @@ class AOStar:
         r = pl.reach_k & ~s
         pending = pl.pend_all & ~s
         acts: list[Action] = []
+
+        def child(a: int, sv: int, cpl: Plan) -> OrNode:
+            key = a | sv << sa | cpl.tm << ss | cpl.um << st
+            c = nodes.get(key)
+            if c is None:
+                f, exact = evaluate(a, sv, cpl)
+                c = nodes[key] = OrNode(a, sv, cpl, f, exact)
+            c.parents.append(n)
+            return c
+
         j = 0
         rr = r
         while rr:
             if rr & 1:
                 t = j + 1
-                acts.append(Action(MOVE, t, da[t], child=self.node(t, s | (1 << j), pl)))
+                acts.append(Action(MOVE, t, da[t], -1, child(t, s | (1 << j), pl)))
             rr >>= 1
             j += 1
         amb = p.all_edges & ~tm & ~um
@@ -787,8 +821,8 @@ class AOStar:
                             u,
                             cu,
                             e,
-                            self.node(v, s2, pl_t),
-                            self.node(u, s1, pl_b),
+                            child(v, s2, pl_t),
+                            child(u, s1, pl_b),
                             pe,
                             1.0 - pe,
                             p.elen[e],
@@ -799,12 +833,6 @@ class AOStar:
         if not r and not pending:
             acts.append(Action(HOME, 0, da[0]))
         n.actions = acts
-        for act in acts:
-            if act.kind == ATTEMPT:
-                act.child.parents.append(n)  # type: ignore[union-attr]
-                act.blocked.parents.append(n)  # type: ignore[union-attr]
-            elif act.kind == MOVE:
-                act.child.parents.append(n)  # type: ignore[union-attr]
         self.update(n)
         self.backup(n)
 
