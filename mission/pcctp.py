@@ -205,18 +205,6 @@ class Action:
         self.len_t = len_t
         self.cost_b = cost_b
 
-    def value(self) -> float:
-        """Expected cost of the action given its children's current bounds."""
-        if self.kind == ATTEMPT:
-            return (
-                self.cost
-                + self.q * (self.len_t + self.child.f)  # type: ignore[union-attr]
-                + self.p * (self.cost_b + self.blocked.f)
-            )  # type: ignore[union-attr]
-        if self.kind == MOVE:
-            return self.cost + self.child.f  # type: ignore[union-attr]
-        return self.cost
-
     def children(self) -> tuple[OrNode, ...]:
         if self.kind == ATTEMPT:
             return (self.child, self.blocked)  # type: ignore[return-value]
