@@ -36,9 +36,17 @@ unvisited target is reachable only through ambiguous edges, the boat must
 attempt at least one ambiguous edge leaving its known component (to reach the
 target or to learn it is cut off), so the walk passes an endpoint b of such an
 edge inside the component: cost ≥ min_b d_opt(a, b) + d_opt(b, start).
-h = max of the two; both bound every realisation, hence the expectation.
-Unlike the paper's literal relaxed problem, (2) never charges a target that
-may turn out to be unreachable.
+(3) Partial clairvoyance: fix a realisation ω of the ambiguous edges. The walk
+visits every target reachable in ω and uses only edges open in ω, so it is at
+least the tour a → (known-reachable ∪ reachable-in-ω targets) → start in any
+supergraph of ω's open graph. We take the supergraph in which the
+``clairvoyant_edges`` most influential ambiguous edges (p_block × detour they
+save) have their ω state and all other ambiguous edges are open, and average
+over ω (edges independent): h = Σ_ω P(ω) · tour_ω, with (2) as the floor of
+the outcomes in which no pending target becomes reachable. Every term bounds
+its realisation, so h bounds the expectation of any policy: admissible. It
+is never below (1) or (2). Unlike the paper's literal relaxed problem, it
+never charges a target that may turn out to be unreachable.
 
 A state with no potentially reachable target left whose optimistic tour equals
 its known-graph tour is solved at once: no attempt can beat the lower bound.
