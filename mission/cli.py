@@ -2,6 +2,7 @@
 
     asv mission solve GRAPH -o POLICY [--time-limit S]
     asv mission bench INSTANCES.jsonl [--json] [--time-limit S] [--limit N]
+    asv mission eval GRAPH|INSTANCES.jsonl [--methods pcctp,tsp,greedy] [--json]
 
 ``solve`` writes a policy file (the expected cost and the action DAG); a
 malformed graph is refused with the reason and nothing is written. ``bench``
@@ -166,6 +167,81 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def evaluate_methods(
+    graph: MissionGraph, methods: list[str], time_limit: float | None = None
+) -> dict[str, Any]:
+    """Exact expectation over all worlds of each method's distance and its regret against
+    the privileged planner (exact tour with every edge state known): per method
+    {expected_cost, expected_regret, max_regret} in metres."""
+    from mission import baselines, evaluate
+
+    worlds = list(evaluate.worlds(graph))
+    privileged = [evaluate.privileged_cost(graph, w) for w, _ in worlds]
+    out: dict[str, Any] = {}
+    for m in methods:
+        if m == "pcctp":
+            sol = solve(graph, config=SolverConfig(time_limit_s=time_limit))
+            if sol.status != "ok":
+                out[m] = {"error": f"not solved within {time_limit} s"}
+                continue
+            pol = sol.policy()
+            runs = [evaluate.run_policy(graph, pol["nodes"], pol["root"], w) for w, _ in worlds]
+        elif m in baselines.STRATEGIES:
+            strat = baselines.STRATEGIES[m]()
+            runs = [evaluate.run_strategy(graph, strat, w) for w, _ in worlds]
+        else:
+            raise ValueError(
+                f"unknown method {m!r}; known: pcctp, " + ", ".join(baselines.STRATEGIES)
+            )
+        bad = [r.error for r in runs if not r.ok]
+        if bad:
+            out[m] = {"error": f"{len(bad)} worlds failed: {bad[0]}"}
+            continue
+        regrets = [r.distance - c for r, c in zip(runs, privileged, strict=True)]
+        out[m] = {
+            "expected_cost": sum(p * r.distance for (_, p), r in zip(worlds, runs, strict=True)),
+            "expected_regret": sum(p * g for (_, p), g in zip(worlds, regrets, strict=True)),
+            "max_regret": max(regrets),
+        }
+    return out
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    try:
+        if str(args.graph).endswith(".jsonl"):
+            per: dict[str, list[dict[str, float]]] = {m: [] for m in methods}
+            for graph in load_instances(args.graph):
+                res = evaluate_methods(graph, methods, args.time_limit)
+                print(json.dumps({"name": graph.name, **res}), flush=True)
+                for m in methods:
+                    if "error" not in res[m]:
+                        per[m].append(res[m])
+            agg = {
+                m: {
+                    k: {
+                        "mean": statistics.fmean(r[k] for r in rows),
+                        "max": max(r[k] for r in rows),
+                    }
+                    for k in ("expected_cost", "expected_regret", "max_regret")
+                }
+                for m, rows in per.items()
+                if rows
+            }
+            print(json.dumps({"summary": agg}))
+            return 0
+        graph = MissionGraph.load(args.graph)
+        print(
+            json.dumps(
+                evaluate_methods(graph, methods, args.time_limit), indent=None if args.json else 1
+            )
+        )
+        return 0
+    except (GraphError, ValueError) as e:
+        print(f"asv mission eval: {e}", file=sys.stderr)
+        return 2
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="asv mission",
@@ -191,6 +267,16 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--limit", type=int, default=None, help="only the first N instances")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.set_defaults(fn=cmd_bench)
+    e = sub.add_parser("eval", help="exact expected cost and regret of methods over all worlds")
+    e.add_argument("graph", type=Path, help="a *.graph.json, or a *.jsonl of instances")
+    e.add_argument(
+        "--methods",
+        default="pcctp,tsp,greedy",
+        help="comma-separated: pcctp, tsp, greedy (default all)",
+    )
+    e.add_argument("--json", action="store_true", help="compact JSON")
+    e.add_argument("--time-limit", type=float, default=60.0, help="solver seconds")
+    e.set_defaults(fn=cmd_eval)
     return ap
 
 

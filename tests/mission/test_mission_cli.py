@@ -122,3 +122,18 @@ def test_bundled_example_lake_solves_to_the_oracle_value(tmp_path: Path) -> None
     assert r.returncode == 0, r.stderr
     cost = json.loads(out.read_text())["expected_cost"]
     assert cost == pytest.approx(oracle.solve(MissionGraph.load(src)), rel=1e-9)
+
+
+def test_eval_methods_on_the_pinch(tmp_path: Path) -> None:
+    # Worlds: pinch open (0.5) / blocked (0.5). Every method here attempts the pinch first:
+    # 20 / 110, expected 65. Privileged planner: 20 / 100, so regret 0 / 10: expected 5, max 10.
+    g = write(tmp_path, "lake.graph.json", GRAPH)
+    r = run_asv("mission", "eval", str(g), "--methods", "pcctp,tsp,greedy", "--json")
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout)
+    for m in ("pcctp", "tsp", "greedy"):
+        assert res[m]["expected_cost"] == pytest.approx(65.0)
+        assert res[m]["expected_regret"] == pytest.approx(5.0)
+        assert res[m]["max_regret"] == pytest.approx(10.0)
+    bad = run_asv("mission", "eval", str(g), "--methods", "pcctp,teleport")
+    assert bad.returncode == 2 and "teleport" in bad.stderr
