@@ -3,6 +3,7 @@
     asv mission solve GRAPH -o POLICY [--time-limit S]
     asv mission bench INSTANCES.jsonl [--json] [--time-limit S] [--limit N]
     asv mission eval GRAPH|INSTANCES.jsonl [--methods pcctp,tsp,greedy] [--json]
+    asv mission show GRAPH|POLICY [--raster prob.tif] -o out.png
 
 ``solve`` writes a policy file (the expected cost and the action DAG); a
 malformed graph is refused with the reason and nothing is written. ``bench``
@@ -277,10 +278,16 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--json", action="store_true", help="compact JSON")
     e.add_argument("--time-limit", type=float, default=60.0, help="solver seconds")
     e.set_defaults(fn=cmd_eval)
+    sub.add_parser("show", help="plot a graph or a policy (asv mission show -h)")
     return ap
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "show":  # plotting: its own parser in mission/show.py
+        from mission import show
+
+        return int(show.main(argv[1:]) or 0)
     args = build_parser().parse_args(argv)
     return int(args.fn(args))
 
