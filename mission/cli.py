@@ -31,16 +31,22 @@ from mission.pcctp import SolverConfig, SolverError, solve
 POLICY_VERSION = 1
 
 
-def policy_document(graph: MissionGraph, sol: Any) -> dict[str, Any]:
-    """The policy file: version, graph inline, costs, solver counters and the DAG."""
-    pol = sol.policy()
+def policy_document(
+    graph: MissionGraph, sol: Any, pol: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """The policy file: version, graph inline, costs, solver counters and the DAG.
+
+    ``pol`` (from ``mission.anytime``) replaces the solver's own when the search was cut
+    short: its expected cost is then an upper bound and ``lower_bound`` the proven bound.
+    """
+    pol = pol if pol is not None else sol.policy()
     return {
         "version": POLICY_VERSION,
         "graph": graph.to_dict(),
         "expected_cost": pol["expected_cost"],
         "lower_bound": pol["lower_bound"],
         "solver": {
-            "name": "pcctp-ao*",
+            "name": "pcctp-ao*" if sol.status == "ok" else "pcctp-ao*+tsp-completion",
             "expansions": sol.expansions,
             "states": sol.states,
             "seconds": sol.seconds,
@@ -51,6 +57,8 @@ def policy_document(graph: MissionGraph, sol: Any) -> dict[str, Any]:
 
 
 def cmd_solve(args: argparse.Namespace) -> int:
+    from mission.anytime import anytime_policy
+
     try:
         graph = MissionGraph.load(args.graph)
     except GraphError as e:
@@ -58,25 +66,29 @@ def cmd_solve(args: argparse.Namespace) -> int:
         return 2
     try:
         sol = solve(graph, config=SolverConfig(time_limit_s=args.time_limit))
+        ap = anytime_policy(graph, sol)
     except SolverError as e:
         print(f"asv mission solve: {e}", file=sys.stderr)
         return 2
-    if sol.status != "ok":
-        print(
-            f"asv mission solve: no policy within {args.time_limit} s "
-            f"({sol.expansions} expansions, lower bound {sol.lower_bound:.1f} m)",
-            file=sys.stderr,
-        )
-        return 1
     out = args.output or Path(
         str(args.graph).removesuffix(".json").removesuffix(".graph") + ".policy.json"
     )
-    atomic_write_json(out, policy_document(graph, sol))
-    print(
-        f"expected cost {sol.expected_cost:.3f} m, {len(sol.policy()['nodes'])} policy nodes, "
-        f"{sol.expansions} expansions, {sol.seconds * 1e3:.1f} ms -> {out}",
-        file=sys.stderr,
-    )
+    doc = policy_document(graph, sol, ap.policy)
+    atomic_write_json(out, doc)
+    if sol.status == "ok":
+        print(
+            f"expected cost {ap.upper_bound:.3f} m (exact), {len(doc['nodes'])} policy nodes, "
+            f"{sol.expansions} expansions, {sol.seconds * 1e3:.1f} ms -> {out}",
+            file=sys.stderr,
+        )
+    else:
+        print(
+            f"time limit {args.time_limit:g} s: policy completed by the optimistic-TSP "
+            f"baseline; expected cost {ap.upper_bound:.3f} m (upper bound), proven lower "
+            f"bound {ap.lower_bound:.3f} m, gap {ap.gap:.3f} m "
+            f"({100 * ap.gap / max(ap.upper_bound, 1e-9):.2f} %) -> {out}",
+            file=sys.stderr,
+        )
     return 0
 
 

@@ -56,6 +56,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -600,8 +601,18 @@ class Problem:
     def visited_ids(self, s: int) -> list[int]:
         return [t for j, t in enumerate(self.graph.targets) if s >> j & 1]
 
-    def policy(self, root: OrNode, expected: float) -> dict[str, Any]:
-        """Walk the best actions from the root into a DAG of OR/AND nodes with ids."""
+    def policy(
+        self,
+        root: OrNode,
+        expected: float,
+        complete: Callable[[dict[str, Any], Callable[[dict[str, Any]], int]], int] | None = None,
+    ) -> dict[str, Any]:
+        """Walk the best actions from the root into a DAG of OR/AND nodes with ids.
+
+        ``complete(state, new)`` continues the policy from an unexpanded state of an
+        unfinished search (anytime mode), appending nodes with ``new(node) -> id`` and
+        returning the id of the first; without it every reached state must be solved.
+        """
         nodes: list[dict[str, Any]] = []
         ids: dict[tuple[int, int, int, int], int] = {}
 
@@ -619,6 +630,12 @@ class Problem:
                 "visited": self.visited_ids(n.s),
                 "info": self.info_str(n.tm, n.um),
             }
+            if not n.tour and (n.actions is None or n.best is None):
+                if complete is None:
+                    raise SolverError("policy reaches an unexpanded state; pass complete=")
+                nid = complete(state, new)
+                ids[keyt] = nid
+                return nid
             if n.tour or n.best is None:
                 return emit_tour(n, state, keyt)
             act = n.best
