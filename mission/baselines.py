@@ -10,6 +10,9 @@ unreachable (no path even with every ambiguous edge open), then returns.
 - ``OptimisticTSPStrategy``: exact tour (Held–Karp) over the remaining targets
   assuming ambiguous edges open, replanned at every step; heads for the
   tour's first target.
+- ``CyclicRoutingStrategy`` (CR): the classic CTP baseline; a Christofides tour
+  over start + targets, computed once, followed in its fixed cyclic order,
+  skipping targets proven unreachable.
 
 Both walk the optimistic shortest path to their goal over known edges up to
 the first ambiguous edge on it, attempt that edge, and replan after every
@@ -22,6 +25,9 @@ import heapq
 import itertools
 import math
 from collections.abc import Sequence
+
+import networkx as nx
+from networkx.algorithms.approximation import christofides
 
 from mission.evaluate import Action
 from mission.graph import MissionGraph
@@ -153,4 +159,79 @@ class OptimisticTSPStrategy(_Optimistic):
         )
 
 
-STRATEGIES = {"greedy": GreedyStrategy, "tsp": OptimisticTSPStrategy}
+class CyclicRoutingStrategy:
+    """CR: cyclic routing over a Christofides tour (start + targets), the classic CTP baseline.
+
+    The tour is computed once per graph (at the first ``decide`` call, cached by graph
+    identity) on the complete graph over the start and the targets whose weights are the
+    shortest-path distances with *every* stochastic edge assumed open (whatever ``p_block``
+    or the current knowledge says, so the tour does not depend on when it is computed); a
+    target outside the start's component of that graph is left out (it is never reachable).
+    The tour is rotated to begin at the start; its order after the start is the cycle.
+
+    Each call: the current goal is the first target, going round the cycle after the
+    *position*, that is unvisited and not proven unreachable (no optimistic path with the
+    current knowledge; such a target is passed over, and it stays so since knowledge only
+    grows). The position is the visited target furthest along the cycle, or the start when
+    none is visited yet. ``visited`` is a set, so recency is not observable; when the targets
+    are visited in tour order (the normal case) this is the most recently visited one, and a
+    target picked up out of order (an attempt landing on it, or the stop before an ambiguous
+    edge) moves the position ahead, the skipped ones coming round on the next lap. The boat
+    walks the optimistic shortest path to the goal (``step_towards``), attempting ambiguous
+    edges on it and replanning after every discovery: a goal whose optimistic path got longer
+    because an edge was found blocked is still pursued by another route. When no reachable
+    target is left it returns home along the optimistic path, attempting ambiguous edges on
+    it as the other baselines do. Nothing but the tour is kept between calls.
+    """
+
+    name = "cr"
+
+    def __init__(self) -> None:
+        self._tours: dict[int, tuple[MissionGraph, tuple[int, ...]]] = {}
+
+    def cycle(self, graph: MissionGraph) -> tuple[int, ...]:
+        """The targets in the cached Christofides tour's order, starting after the start."""
+        cached = self._tours.get(id(graph))
+        if cached is not None and cached[0] is graph:
+            return cached[1]
+        all_open = "A" * graph.k
+        dist0, _ = optimistic_paths(graph, all_open, graph.start)
+        targets = [t for t in graph.targets if t != graph.start and dist0[t] < INF]
+        if len(targets) <= 1:
+            order = tuple(targets)
+        else:
+            nodes = [graph.start, *targets]
+            metric = nx.Graph()
+            metric.add_nodes_from(nodes)
+            for i, u in enumerate(nodes):
+                du = dist0 if u == graph.start else optimistic_paths(graph, all_open, u)[0]
+                for v in nodes[i + 1 :]:
+                    metric.add_edge(u, v, weight=du[v])
+            tour = christofides(metric, weight="weight")[:-1]  # closed: first node repeated
+            i = tour.index(graph.start)
+            order = tuple(tour[i + 1 :] + tour[:i])
+        self._tours[id(graph)] = (graph, order)
+        return order
+
+    def decide(self, graph: MissionGraph, at: int, visited: frozenset[int], info: str) -> Action:
+        order = self.cycle(graph)
+        dist, pred = optimistic_paths(graph, info, at)
+        remaining = [t for t in graph.targets if t not in visited and dist[t] < INF]
+        if not remaining:
+            if at == graph.start:
+                return ("home",)
+            act = step_towards(graph, info, at, graph.start, pred)
+            return ("home",) if act == ("move", graph.start) else act
+        if at in remaining:  # standing on an unvisited target: it counts once we "move" here
+            return ("move", at)
+        pos = max((i for i, t in enumerate(order) if t in visited), default=-1)
+        m = len(order)
+        goal = next(
+            t
+            for t in (order[(pos + 1 + j) % m] for j in range(m))
+            if t not in visited and dist[t] < INF
+        )
+        return step_towards(graph, info, at, goal, pred)
+
+
+STRATEGIES = {"greedy": GreedyStrategy, "tsp": OptimisticTSPStrategy, "cr": CyclicRoutingStrategy}

@@ -59,3 +59,37 @@ def run_asv(*args: str, env: dict[str, str] | None = None, timeout: float = 60.0
         timeout=timeout,
         cwd=ROOT,
     )
+
+
+def small_graph(n: int, targets: list[int], edges: list[tuple], sto: list[tuple]):  # noqa: ANN201
+    """A MissionGraph from (u, v, length) edges and (u, v, length, p_block) pinch edges."""
+    from mission.graph import MissionGraph
+
+    return MissionGraph.from_dict(
+        {
+            "n_nodes": n,
+            "start": 0,
+            "targets": targets,
+            "edges": [{"u": u, "v": v, "length": w} for u, v, w in edges],
+            "stochastic_edges": [
+                {"u": u, "v": v, "length": w, "p_block": p, "kind": "pinch"} for u, v, w, p in sto
+            ],
+        }
+    )
+
+
+def random_small_graph(rng, max_targets: int = 3):  # noqa: ANN001, ANN201
+    """3–6 nodes, random deterministic edges, ≤ 3 pinches with p in {0, .2, .5, .8, 1}."""
+    n = rng.randint(3, 6)
+    edges = [
+        (u, v, round(rng.uniform(0, 20), 1))
+        for u in range(n)
+        for v in range(u + 1, n)
+        if rng.random() < 0.5
+    ]
+    sto = [
+        (u, v, round(rng.uniform(0, 15), 1), rng.choice([0.0, 0.2, 0.5, 0.8, 1.0]))
+        for u, v in (rng.sample(range(n), 2) for _ in range(rng.randint(0, 3)))
+    ]
+    targets = rng.sample(range(1, n), rng.randint(1, min(max_targets, n - 1)))
+    return small_graph(n, targets, edges, sto)

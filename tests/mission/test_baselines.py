@@ -5,28 +5,13 @@ from __future__ import annotations
 import random
 
 import pytest
+from helpers import random_small_graph, small_graph
 
 from mission import evaluate
 from mission.baselines import GreedyStrategy, OptimisticTSPStrategy
-from mission.graph import MissionGraph
 from mission.pcctp import solve
 
-
-def graph(n: int, targets: list[int], edges: list[tuple], sto: list[tuple]) -> MissionGraph:
-    return MissionGraph.from_dict(
-        {
-            "n_nodes": n,
-            "start": 0,
-            "targets": targets,
-            "edges": [{"u": u, "v": v, "length": w} for u, v, w in edges],
-            "stochastic_edges": [
-                {"u": u, "v": v, "length": w, "p_block": p, "kind": "pinch"} for u, v, w, p in sto
-            ],
-        }
-    )
-
-
-PINCH = graph(2, [1], [(0, 1, 50.0)], [(0, 1, 10.0, 0.5)])
+PINCH = small_graph(2, [1], [(0, 1, 50.0)], [(0, 1, 10.0, 0.5)])
 
 
 @pytest.mark.parametrize("strategy", [GreedyStrategy(), OptimisticTSPStrategy()])
@@ -46,7 +31,9 @@ def test_deterministic_star_tour() -> None:
     # Greedy: nearest 1 (2), then 3 (1), then 2 via 0 (2.5 + 3), home (3): 11.5.
     # Optimum: 2 is a dead end (out and back via 0: 6) and 1, 3 need at least 2 + 1 + 2.5:
     # 11.5, which the TSP strategy finds too.
-    g = graph(4, [1, 2, 3], [(0, 1, 2.0), (0, 2, 3.0), (1, 2, 10.0), (0, 3, 2.5), (1, 3, 1.0)], [])
+    g = small_graph(
+        4, [1, 2, 3], [(0, 1, 2.0), (0, 2, 3.0), (1, 2, 10.0), (0, 3, 2.5), (1, 3, 1.0)], []
+    )
     for s in (GreedyStrategy(), OptimisticTSPStrategy()):
         run = evaluate.run_strategy(g, s, ())
         assert run.ok, run.error
@@ -59,7 +46,7 @@ def test_both_avoid_the_long_crossing() -> None:
     # Greedy: 1 (1), then nearest of {3: 1, 2: 2.5} → 3 (1), then 2: back 3→1→0→2 = 3.5,
     # home 1.5: 7. TSP: 0→2→0→1→3→1→0 = 1.5+1.5+1+1+1+1 = 7 as well, so both reach 7;
     # a tour 0→1→3→2→0 = 1+1+10+1.5 = 13.5 is worse and neither takes it.
-    g = graph(4, [1, 2, 3], [(0, 1, 1.0), (0, 2, 1.5), (1, 3, 1.0), (2, 3, 10.0)], [])
+    g = small_graph(4, [1, 2, 3], [(0, 1, 1.0), (0, 2, 1.5), (1, 3, 1.0), (2, 3, 10.0)], [])
     for s in (GreedyStrategy(), OptimisticTSPStrategy()):
         assert evaluate.run_strategy(g, s, ()).distance == pytest.approx(7.0)
 
@@ -67,33 +54,17 @@ def test_both_avoid_the_long_crossing() -> None:
 def test_target_given_up_only_when_proven_unreachable() -> None:
     # Target 1 only behind a pinch (p 0.3, 4 m): open → 4 + 4 = 8; blocked → 4 wasted, then
     # nothing can reach it: give up at the start. Expected 0.7·8 + 0.3·4 = 6.8.
-    g = graph(2, [1], [], [(0, 1, 4.0, 0.3)])
+    g = small_graph(2, [1], [], [(0, 1, 4.0, 0.3)])
     for s in (GreedyStrategy(), OptimisticTSPStrategy()):
         assert evaluate.expected_strategy_cost(g, s) == pytest.approx(6.8)
         for world, _p in evaluate.all_worlds(g):
             assert evaluate.run_strategy(g, s, world).ok
 
 
-def random_graph(rng: random.Random) -> MissionGraph:
-    n = rng.randint(3, 6)
-    edges = [
-        (u, v, round(rng.uniform(0, 20), 1))
-        for u in range(n)
-        for v in range(u + 1, n)
-        if rng.random() < 0.5
-    ]
-    sto = [
-        (u, v, round(rng.uniform(0, 15), 1), rng.choice([0.0, 0.2, 0.5, 0.8, 1.0]))
-        for u, v in (rng.sample(range(n), 2) for _ in range(rng.randint(0, 3)))
-    ]
-    targets = rng.sample(range(1, n), rng.randint(1, min(3, n - 1)))
-    return graph(n, targets, edges, sto)
-
-
 def test_baselines_complete_every_world_and_never_beat_the_optimum() -> None:
     rng = random.Random(7)
     for _ in range(60):
-        g = random_graph(rng)
+        g = random_small_graph(rng)
         opt = solve(g).expected_cost
         assert opt is not None
         for s in (GreedyStrategy(), OptimisticTSPStrategy()):
