@@ -285,7 +285,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument(
         "--methods",
         default="pcctp,tsp,greedy",
-        help="comma-separated: pcctp, tsp, greedy (default all)",
+        help="comma-separated: pcctp, tsp, greedy, cr (default all)",
     )
     e.add_argument("--json", action="store_true", help="compact JSON")
     e.add_argument("--time-limit", type=float, default=60.0, help="solver seconds")
