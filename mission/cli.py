@@ -2,7 +2,7 @@
 
     asv mission solve GRAPH -o POLICY [--time-limit S]
     asv mission bench INSTANCES.jsonl [--json] [--time-limit S] [--limit N]
-    asv mission eval GRAPH|INSTANCES.jsonl [--methods pcctp,tsp,greedy] [--json]
+    asv mission eval GRAPH|INSTANCES.jsonl [--methods pcctp,tsp,greedy,cr] [--json]
     asv mission show GRAPH|POLICY [--raster prob.tif] -o out.png
 
 ``solve`` writes a policy file (the expected cost and the action DAG); a
@@ -284,7 +284,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("graph", type=Path, help="a *.graph.json, or a *.jsonl of instances")
     e.add_argument(
         "--methods",
-        default="pcctp,tsp,greedy",
+        default="pcctp,tsp,greedy,cr",
         help="comma-separated: pcctp, tsp, greedy, cr (default all)",
     )
     e.add_argument("--json", action="store_true", help="compact JSON")
