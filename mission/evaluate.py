@@ -180,6 +180,30 @@ def _normalise_info(graph: MissionGraph, info: str) -> str:
     return "".join(s if c == "A" and s != "A" else c for c, s in zip(info, sure, strict=True))
 
 
+def settle_info(graph: MissionGraph, info: str) -> str:
+    """With scenarios, an ``A`` edge whose posterior p_block given the observed letters is 0
+    or 1 is as good as known (the solver and the oracle settle it the same way)."""
+    if not graph.scenarios:
+        return info
+    like = []
+    for sc in graph.scenarios:
+        w = sc.weight
+        for c, p in zip(info, sc.p_block, strict=True):
+            w *= (1.0 - p) if c == "T" else p if c == "U" else 1.0
+        like.append(w)
+    total = sum(like)
+    if total <= 0.0:
+        return info
+    out = []
+    for i, c in enumerate(info):
+        if c == "A":
+            pb = sum(w * sc.p_block[i] for w, sc in zip(like, graph.scenarios, strict=True))
+            pb /= total
+            c = "T" if pb <= 0.0 else "U" if pb >= 1.0 else "A"
+        out.append(c)
+    return "".join(out)
+
+
 def open_ids(world: World) -> frozenset[int]:
     """Ids of the stochastic edges traversable in ``world``."""
     return frozenset(i for i, is_open in enumerate(world) if is_open)
@@ -291,12 +315,14 @@ class _Run:
             return None, f"attempt of edge {edge_id} already known {self.info[edge_id]}"
         if self.world[edge_id]:
             self.info[edge_id] = "T"
+            self.info = list(settle_info(self.graph, self.info_str()))
             self.distance += e.length
             self.at = e.v if self.at == e.u else e.u
             self.path.append(self.at)
             self.arrive(self.at)
             return True, None
         self.info[edge_id] = "U"
+        self.info = list(settle_info(self.graph, self.info_str()))
         self.distance += e.blocked_cost
         return False, None
 

@@ -161,7 +161,9 @@ def solve(
     """
     oracle = _Oracle(graph, max_states)
     if state is None:
-        at, visited, info = graph.start, frozenset(), initial_info(graph)
+        # All ambiguous, then settled: sure edges (p_block 0/1, or 0/1 under every weighted
+        # scenario) become known, as initial_info gives for independent edges.
+        at, visited, info = graph.start, frozenset(), "A" * len(graph.stochastic_edges)
     else:
         at, visited_in, info = state
         visited = frozenset(visited_in)
@@ -175,7 +177,7 @@ def solve(
             + info[len(graph.stochastic_edges) :]
         )
     oracle.check_state(at, visited, info)
-    return oracle.value(at, visited, info)
+    return oracle.value(at, visited, oracle.settle(info))
 
 
 def _replace(info: str, index: int, letter: str) -> str:
@@ -194,6 +196,14 @@ class _Oracle:
         self.edges = tuple(graph.edges)
         self.stochastic = tuple(graph.stochastic_edges)
         self.max_states = max_states
+        # Correlated blocking: a mixture of scenarios (weights, p_block per edge). Without
+        # scenarios, one scenario with the edges' own p_block (independent edges).
+        scen = getattr(graph, "scenarios", None)
+        if scen:
+            total = sum(sc.weight for sc in scen)
+            self.mixture = [(sc.weight / total, tuple(sc.p_block)) for sc in scen]
+        else:
+            self.mixture = [(1.0, tuple(e.p_block for e in self.stochastic))]
         self._values: dict[State, float] = {}
         self._distances: dict[frozenset[int], list[list[float]]] = {}
         self._reachable: dict[frozenset[int], frozenset[int]] = {}
@@ -333,11 +343,37 @@ class _Oracle:
         edge = self.stochastic[index]
         visited = self.mark(visited, here)
         expected = 0.0
-        p_open = 1.0 - edge.p_block
+        p_block = self.posterior(info)[index]
+        p_open = 1.0 - p_block
         if p_open > 0:
-            child = self.value(there, self.mark(visited, there), _replace(info, index, TRAVERSABLE))
+            info_t = self.settle(_replace(info, index, TRAVERSABLE))
+            child = self.value(there, self.mark(visited, there), info_t)
             expected += p_open * (edge.length + child)
-        if edge.p_block > 0:
-            child = self.value(here, visited, _replace(info, index, UNTRAVERSABLE))
-            expected += edge.p_block * (edge.blocked_cost + child)
+        if p_block > 0:
+            child = self.value(here, visited, self.settle(_replace(info, index, UNTRAVERSABLE)))
+            expected += p_block * (edge.blocked_cost + child)
         return expected
+
+    def posterior(self, info: str) -> list[float]:
+        """p_block of every edge given what ``info`` has observed (Bayes over the mixture)."""
+        post = []
+        for w, ps in self.mixture:
+            like = w
+            for letter, p in zip(info, ps, strict=True):
+                if letter == TRAVERSABLE:
+                    like *= 1.0 - p
+                elif letter == UNTRAVERSABLE:
+                    like *= p
+            post.append(like)
+        total = sum(post)
+        if total <= 0.0:  # an observation of probability 0: never weighted, any value will do
+            post, total = [w for w, _ in self.mixture], 1.0
+        return [sum(q * ps[e] for q, (_, ps) in zip(post, self.mixture, strict=True)) / total
+                for e in range(len(self.stochastic))]
+
+    def settle(self, info: str) -> str:
+        """An ambiguous edge whose posterior is 0 or 1 is as good as known: mark it T or U."""
+        post = self.posterior(info)
+        return "".join(
+            (TRAVERSABLE if p <= 0.0 else UNTRAVERSABLE if p >= 1.0 else c) if c == AMBIGUOUS
+            else c for c, p in zip(info, post, strict=True))

@@ -266,6 +266,7 @@ class Plan:
     groups: list[tuple[Tours, float, list[tuple[int, float]]]]
     bmin: list[float] | None
     d: np.ndarray
+    pblock: list[float]  # posterior p_block per edge given tm, um (the AND probabilities)
     rows: dict[int, Any] = field(default_factory=dict)  # per key node: cached tour rows
 
 
@@ -325,7 +326,18 @@ class Problem:
         self.ev = [self.index[e.v] for e in graph.stochastic_edges]
         self.elen = [float(e.length) for e in graph.stochastic_edges]
         self.ecb = [float(e.blocked_cost) for e in graph.stochastic_edges]
-        self.ep = [float(e.p_block) for e in graph.stochastic_edges]
+        # Correlated blocking (DESIGN "scenarios"): a mixture of joint assumptions, weights
+        # w_s and p_block per edge. Independent edges are the one-scenario case.
+        if graph.scenarios:
+            w = np.array([sc.weight for sc in graph.scenarios], float)
+            self.mix_w = w / w.sum()
+            self.mix_p = np.array([sc.p_block for sc in graph.scenarios], float).reshape(len(w), k)
+        else:
+            self.mix_w = np.ones(1)
+            self.mix_p = np.array(
+                [[float(e.p_block) for e in graph.stochastic_edges]], float
+            ).reshape(1, k)
+        self.ep = (self.mix_w @ self.mix_p).tolist()  # prior marginal p_block per edge
         self.all_edges = (1 << k) - 1
         # Held–Karp index sets: per target bit the masks containing it; per popcount layer.
         n_t = self.n_t
@@ -393,6 +405,7 @@ class Problem:
                 )
         if 1 <= a <= self.n_t:
             s |= 1 << (a - 1)
+        tm, um = self.settle(tm, um)
         return tm, um, s, a
 
     # -- caches ----------------------------------------------------------------------------
@@ -485,10 +498,13 @@ class Problem:
         cmask = sum(1 << e for e in chosen)
         rest = sum(1 << e for e in amb) & ~cmask
         masks = np.array([tm], dtype=np.int64)
-        probs = np.ones(1)
+        post, _ = self.posterior(tm, um)
+        probs = post[:, None]  # per scenario: edges independent given the scenario
         for e in amb:
             masks = np.concatenate((masks, masks | (1 << e)))
-            probs = np.concatenate((probs * self.ep[e], probs * (1.0 - self.ep[e])))
+            pe = self.mix_p[:, e : e + 1]
+            probs = np.concatenate((probs * pe, probs * (1.0 - pe)), axis=1)
+        probs = probs.sum(axis=0)
         known = self.reach(tm)
         table = self.reach_all()
         if table is not None:
@@ -529,10 +545,39 @@ class Problem:
         b = np.array(bs)
         return np.min(do[:, b] + do[b, 0][None, :], axis=1).tolist()
 
+    def posterior(self, tm: int, um: int) -> tuple[np.ndarray, list[float]]:
+        """Scenario weights given the observations (Bayes) and each edge's p_block then."""
+        like = self.mix_w.copy()
+        for e in range(self.k):
+            if tm >> e & 1:
+                like *= 1.0 - self.mix_p[:, e]
+            elif um >> e & 1:
+                like *= self.mix_p[:, e]
+        total = like.sum()
+        post = like / total if total > 0 else self.mix_w  # zero-probability branch: any
+        return post, (post @ self.mix_p).tolist()
+
+    def settle(self, tm: int, um: int) -> tuple[int, int]:
+        """Ambiguous edges whose posterior p_block is 0 or 1 are as good as known."""
+        _, pb = self.posterior(tm, um)
+        for e in range(self.k):
+            if not (tm | um) >> e & 1:
+                if pb[e] <= 0.0:
+                    tm |= 1 << e
+                elif pb[e] >= 1.0:
+                    um |= 1 << e
+        return tm, um
+
     def plan(self, tm: int, um: int) -> Plan:
-        """Everything the heuristic and the expansion need for one information state."""
+        """Everything the heuristic and the expansion need for one information state
+        (the masks settled first, so equivalent information shares one plan)."""
         key = (tm, um)
         pl = self._plans.get(key)
+        if pl is None and len(self.mix_w) > 1:
+            st = self.settle(tm, um)
+            if st != key:
+                pl = self._plans[key] = self.plan(*st)
+                return pl
         if pl is None:
             opt = self.all_edges & ~um
             reach_k = self.reach(tm)
@@ -551,6 +596,7 @@ class Problem:
                 else [(self.tours(m), pg, zl) for m, pg, zl in self.outcomes(tm, um)],
                 bmin=self.boundary_bound(tm, um) if pend else None,
                 d=self.dist(tm),
+                pblock=self.posterior(tm, um)[1],
             )
             self._plans[key] = pl
         return pl
@@ -819,7 +865,7 @@ class AOStar:
             # An edge no shorter than the known path between its endpoints is useless:
             # opening it changes no distance or reachability, so attempting it is dominated.
             if amb >> e & 1 and d[p.eu[e], p.ev[e]] > p.elen[e]:
-                pe = p.ep[e]
+                pe = pl.pblock[e]
                 pl_t = p.plan(tm | (1 << e), um)
                 pl_b = p.plan(tm, um | (1 << e))
                 for u, v in ((p.eu[e], p.ev[e]), (p.ev[e], p.eu[e])):
