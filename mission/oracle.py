@@ -368,12 +368,15 @@ class _Oracle:
         total = sum(post)
         if total <= 0.0:  # an observation of probability 0: never weighted, any value will do
             post, total = [w for w, _ in self.mixture], 1.0
-        return [sum(q * ps[e] for q, (_, ps) in zip(post, self.mixture, strict=True)) / total
-                for e in range(len(self.stochastic))]
+        return [
+            sum(q * ps[e] for q, (_, ps) in zip(post, self.mixture, strict=True)) / total
+            for e in range(len(self.stochastic))
+        ]
 
     def settle(self, info: str) -> str:
         """An ambiguous edge whose posterior is 0 or 1 is as good as known: mark it T or U."""
         post = self.posterior(info)
         return "".join(
-            (TRAVERSABLE if p <= 0.0 else UNTRAVERSABLE if p >= 1.0 else c) if c == AMBIGUOUS
-            else c for c, p in zip(info, post, strict=True))
+            (TRAVERSABLE if p <= 0.0 else UNTRAVERSABLE if p >= 1.0 else c) if c == AMBIGUOUS else c
+            for c, p in zip(info, post, strict=True)
+        )
