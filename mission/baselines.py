@@ -102,6 +102,18 @@ class _Optimistic:
         raise NotImplementedError
 
     def decide(self, graph: MissionGraph, at: int, visited: frozenset[int], info: str) -> Action:
+        """The action for a state; memoised, since a decision depends on the state alone and
+        an exact evaluation meets the same states in many worlds."""
+        memo: dict[tuple[int, int, frozenset[int], str], Action] = self.__dict__.setdefault(
+            "_memo", {}
+        )
+        key = (id(graph), at, visited, info)
+        act = memo.get(key)
+        if act is None:
+            act = memo[key] = self._decide(graph, at, visited, info)
+        return act
+
+    def _decide(self, graph: MissionGraph, at: int, visited: frozenset[int], info: str) -> Action:
         dist, pred = optimistic_paths(graph, info, at)
         remaining = [t for t in graph.targets if t not in visited and dist[t] < INF]
         if not remaining:
