@@ -25,6 +25,7 @@ import heapq
 import itertools
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import networkx as nx
 from networkx.algorithms.approximation import christofides
@@ -97,17 +98,28 @@ class _Optimistic:
     """Shared skeleton: pick a goal among remaining targets, walk there optimistically."""
 
     def goal(
-        self, dist: list[float], at: int, remaining: list[int], graph: MissionGraph, info: str
+        self,
+        dist: list[float],
+        at: int,
+        remaining: list[int],
+        graph: MissionGraph,
+        info: str,
+        visited: frozenset[int],
     ) -> int:
+        """The target to head for (subclasses)."""
         raise NotImplementedError
 
     def decide(self, graph: MissionGraph, at: int, visited: frozenset[int], info: str) -> Action:
         """The action for a state; memoised, since a decision depends on the state alone and
         an exact evaluation meets the same states in many worlds."""
-        memo: dict[tuple[int, int, frozenset[int], str], Action] = self.__dict__.setdefault(
+        memos: dict[int, tuple[MissionGraph, dict[Any, Action]]] = self.__dict__.setdefault(
             "_memo", {}
         )
-        key = (id(graph), at, visited, info)
+        entry = memos.get(id(graph))
+        if entry is None or entry[0] is not graph:  # keep the graph: its id stays unique
+            entry = memos[id(graph)] = (graph, {})
+        memo = entry[1]
+        key = (at, visited, info)
         act = memo.get(key)
         if act is None:
             act = memo[key] = self._decide(graph, at, visited, info)
@@ -123,7 +135,8 @@ class _Optimistic:
             return ("home",) if act == ("move", graph.start) else act
         if at in remaining:  # standing on an unvisited target: it counts once we "move" here
             return ("move", at)
-        return step_towards(graph, info, at, self.goal(dist, at, remaining, graph, info), pred)
+        goal = self.goal(dist, at, remaining, graph, info, visited)
+        return step_towards(graph, info, at, goal, pred)
 
 
 class GreedyStrategy(_Optimistic):
@@ -132,7 +145,13 @@ class GreedyStrategy(_Optimistic):
     name = "greedy"
 
     def goal(
-        self, dist: list[float], at: int, remaining: list[int], graph: MissionGraph, info: str
+        self,
+        dist: list[float],
+        at: int,
+        remaining: list[int],
+        graph: MissionGraph,
+        info: str,
+        visited: frozenset[int],
     ) -> int:
         return min(remaining, key=lambda t: (dist[t], t))
 
@@ -143,7 +162,13 @@ class OptimisticTSPStrategy(_Optimistic):
     name = "tsp"
 
     def goal(
-        self, dist: list[float], at: int, remaining: list[int], graph: MissionGraph, info: str
+        self,
+        dist: list[float],
+        at: int,
+        remaining: list[int],
+        graph: MissionGraph,
+        info: str,
+        visited: frozenset[int],
     ) -> int:
         nodes = [at, *remaining, graph.start]
         d = [optimistic_paths(graph, info, x)[0] for x in nodes]
@@ -171,7 +196,7 @@ class OptimisticTSPStrategy(_Optimistic):
         )
 
 
-class CyclicRoutingStrategy:
+class CyclicRoutingStrategy(_Optimistic):
     """CR: cyclic routing over a Christofides tour (start + targets), the classic CTP baseline.
 
     The tour is computed once per graph (at the first ``decide`` call, cached by graph
@@ -225,25 +250,23 @@ class CyclicRoutingStrategy:
         self._tours[id(graph)] = (graph, order)
         return order
 
-    def decide(self, graph: MissionGraph, at: int, visited: frozenset[int], info: str) -> Action:
+    def goal(
+        self,
+        dist: list[float],
+        at: int,
+        remaining: list[int],
+        graph: MissionGraph,
+        info: str,
+        visited: frozenset[int],
+    ) -> int:
         order = self.cycle(graph)
-        dist, pred = optimistic_paths(graph, info, at)
-        remaining = [t for t in graph.targets if t not in visited and dist[t] < INF]
-        if not remaining:
-            if at == graph.start:
-                return ("home",)
-            act = step_towards(graph, info, at, graph.start, pred)
-            return ("home",) if act == ("move", graph.start) else act
-        if at in remaining:  # standing on an unvisited target: it counts once we "move" here
-            return ("move", at)
         pos = max((i for i, t in enumerate(order) if t in visited), default=-1)
         m = len(order)
-        goal = next(
+        return next(
             t
             for t in (order[(pos + 1 + j) % m] for j in range(m))
             if t not in visited and dist[t] < INF
         )
-        return step_towards(graph, info, at, goal, pred)
 
 
 STRATEGIES = {"greedy": GreedyStrategy, "tsp": OptimisticTSPStrategy, "cr": CyclicRoutingStrategy}
