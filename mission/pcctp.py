@@ -497,34 +497,36 @@ class Problem:
         chosen = sorted(amb, key=lambda e: -self.score[e])[: self.clairvoyant]
         cmask = sum(1 << e for e in chosen)
         rest = sum(1 << e for e in amb) & ~cmask
-        masks = np.array([tm], dtype=np.int64)
+        # An edge with both endpoints already reachable over known-open edges cannot change
+        # reachability: unless it is one of the clairvoyant ones it is summed out (its two
+        # outcomes' probabilities add to one), which keeps the enumeration small.
+        dk0 = self.dist(tm)[0]
+        enum = [
+            e
+            for e in amb
+            if (cmask >> e & 1) or not (dk0[self.eu[e]] < INF and dk0[self.ev[e]] < INF)
+        ]
+        m = len(enum)
+        combos = (np.arange(1 << m, dtype=np.int64)[:, None] >> np.arange(m)) & 1  # 2^m × m
+        bits = np.array([1 << e for e in enum], dtype=np.int64)
+        masks = tm | (combos @ bits if m else np.zeros(1, dtype=np.int64))
         post, _ = self.posterior(tm, um)
-        probs = post[:, None]  # per scenario: edges independent given the scenario
-        for e in amb:
-            masks = np.concatenate((masks, masks | (1 << e)))
-            pe = self.mix_p[:, e : e + 1]
-            probs = np.concatenate((probs * pe, probs * (1.0 - pe)), axis=1)
-        probs = probs.sum(axis=0)
+        pe = self.mix_p[:, enum]  # scenarios × m; edges independent given the scenario
+        per = np.where(combos[None, :, :] == 1, 1.0 - pe[:, None, :], pe[:, None, :])
+        probs = post @ np.prod(per, axis=2)
         known = self.reach(tm)
         table = self.reach_all()
         if table is not None:
             z = table[masks] & ~known
         else:
-            z = np.array([self.reach(int(m)) & ~known for m in masks], dtype=np.int64)
+            z = np.array([self.reach(int(x)) & ~known for x in masks], dtype=np.int64)
         gkey = masks & cmask
-        out = []
-        for g in np.unique(gkey):
-            sel = gkey == g
-            zs, inv = np.unique(z[sel], return_inverse=True)
-            pz = np.bincount(inv, weights=probs[sel], minlength=len(zs))
-            out.append(
-                (
-                    int(tm | g | rest),
-                    float(pz.sum()),
-                    [(int(zz), float(pp)) for zz, pp in zip(zs, pz, strict=True)],
-                )
-            )
-        return out
+        keys, inv = np.unique(gkey * (1 << self.n_t) + z, return_inverse=True)
+        pk = np.bincount(inv, weights=probs, minlength=len(keys))
+        groups: dict[int, list[tuple[int, float]]] = {}
+        for key_, pp in zip(keys.tolist(), pk.tolist(), strict=True):
+            groups.setdefault(key_ >> self.n_t, []).append((key_ & ((1 << self.n_t) - 1), pp))
+        return [(int(tm | g | rest), sum(pp for _, pp in zl), zl) for g, zl in groups.items()]
 
     def boundary_bound(self, tm: int, um: int) -> list[float] | None:
         """Per key node a: min over endpoints b (inside the known component) of ambiguous
