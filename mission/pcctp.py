@@ -267,7 +267,11 @@ class Plan:
     bmin: list[float] | None
     d: np.ndarray
     pblock: list[float]  # posterior p_block per edge given tm, um (the AND probabilities)
-    rows: dict[int, Any] = field(default_factory=dict)  # per key node: cached tour rows
+    rows: dict[int, Any] = field(default_factory=dict)
+    # Per stochastic edge: the plans after it is found traversable / blocked (memoised).
+    succ: dict[int, tuple[Plan, Plan]] = field(default_factory=dict)
+    # Per key node: its row of known distances as a Python list.
+    dlists: dict[int, list[float]] = field(default_factory=dict)  # per key node: cached tour rows
 
 
 @dataclass
@@ -838,7 +842,9 @@ class AOStar:
         pl = n.plan
         tm, um, s = pl.tm, pl.um, n.s
         d = pl.d
-        da = d[n.a].tolist()
+        da = pl.dlists.get(n.a)
+        if da is None:
+            da = pl.dlists[n.a] = d[n.a].tolist()
         r = pl.reach_k & ~s
         pending = pl.pend_all & ~s
         acts: list[Action] = []
@@ -868,8 +874,10 @@ class AOStar:
             # opening it changes no distance or reachability, so attempting it is dominated.
             if amb >> e & 1 and d[p.eu[e], p.ev[e]] > p.elen[e]:
                 pe = pl.pblock[e]
-                pl_t = p.plan(tm | (1 << e), um)
-                pl_b = p.plan(tm, um | (1 << e))
+                nxt = pl.succ.get(e)
+                if nxt is None:
+                    nxt = pl.succ[e] = (p.plan(tm | (1 << e), um), p.plan(tm, um | (1 << e)))
+                pl_t, pl_b = nxt
                 for u, v in ((p.eu[e], p.ev[e]), (p.ev[e], p.eu[e])):
                     cu = da[u]
                     if cu == INF:
