@@ -4,6 +4,7 @@
     asv mission bench INSTANCES.jsonl [--json] [--time-limit S] [--limit N]
     asv mission eval GRAPH|INSTANCES.jsonl [--methods pcctp,tsp,greedy,cr] [--json]
     asv mission show GRAPH|POLICY [--raster prob.tif] -o out.png
+    asv mission water SCENES... [--from DATE --to DATE] -o prob.tif
 
 ``solve`` writes a policy file (the expected cost and the action DAG); a
 malformed graph is refused with the reason and nothing is written. ``bench``
@@ -29,6 +30,7 @@ from mission.graph import GraphError, MissionGraph, load_instances
 from mission.pcctp import SolverConfig, SolverError, solve
 
 POLICY_VERSION = 1
+SUBTOOLS = {"show": "mission.show", "water": "mission.satellite"}
 
 
 def policy_document(
@@ -291,15 +293,16 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--time-limit", type=float, default=60.0, help="solver seconds")
     e.set_defaults(fn=cmd_eval)
     sub.add_parser("show", help="plot a graph or a policy (asv mission show -h)")
+    sub.add_parser("water", help="Sentinel-2 scenes → water probability GeoTIFF (-h)")
     return ap
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv and argv[0] == "show":  # plotting: its own parser in mission/show.py
-        from mission import show
+    if argv and argv[0] in SUBTOOLS:  # commands with their own parser in their module
+        import importlib
 
-        return int(show.main(argv[1:]) or 0)
+        return int(importlib.import_module(SUBTOOLS[argv[0]]).main(argv[1:]) or 0)
     args = build_parser().parse_args(argv)
     return int(args.fn(args))
 
