@@ -5,6 +5,7 @@
     asv mission eval GRAPH|INSTANCES.jsonl [--methods pcctp,tsp,greedy,cr] [--json]
     asv mission show GRAPH|POLICY [--raster prob.tif] -o out.png
     asv mission water SCENES... [--from DATE --to DATE] -o prob.tif
+    asv mission synth --seed S -o DIR
 
 ``solve`` writes a policy file (the expected cost and the action DAG); a
 malformed graph is refused with the reason and nothing is written. ``bench``
@@ -30,7 +31,7 @@ from mission.graph import GraphError, MissionGraph, load_instances
 from mission.pcctp import SolverConfig, SolverError, solve
 
 POLICY_VERSION = 1
-SUBTOOLS = {"show": "mission.show", "water": "mission.satellite"}
+SUBTOOLS = {"show": "mission.show", "water": "mission.satellite", "synth": "mission.synth"}
 
 
 def policy_document(
@@ -294,6 +295,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.set_defaults(fn=cmd_eval)
     sub.add_parser("show", help="plot a graph or a policy (asv mission show -h)")
     sub.add_parser("water", help="Sentinel-2 scenes → water probability GeoTIFF (-h)")
+    sub.add_parser("synth", help="a synthetic Sentinel-2 L2A stack of a lake, with truth (-h)")
     return ap
 
 
