@@ -10,8 +10,8 @@ panels: the graph with the route of the first branch (every attempted edge
 open) highlighted, and the policy DAG as a top-down tree (OR nodes as boxes
 with their action, AND nodes as diamonds with the open / blocked outcomes).
 
-``--raster`` draws a water-probability GeoTIFF underneath the graph; it needs
-``rasterio``, which is not a dependency of this package.
+``--raster`` draws a water-probability GeoTIFF underneath the graph (with
+``rasterio``, a dependency of the satellite pipeline).
 """
 
 from __future__ import annotations

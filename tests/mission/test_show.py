@@ -191,3 +191,51 @@ def test_lake_example_policy_layout(tmp_path: Path) -> None:
     graph = MissionGraph.load(lake)
     pol = Policy.from_dict(policy_document(graph, solve(graph)))
     check_layout(pol.root, {n: pol.successors(n) for n in pol.nodes})
+
+
+def test_graph_over_a_probability_raster(tmp_path: Path) -> None:
+    """--raster draws the GeoTIFF underneath: the picture gains the raster's blues."""
+    import numpy as np
+    import rasterio
+    from matplotlib import image as mpimg
+    from rasterio.transform import from_origin
+
+    from mission.graph import MissionGraph
+    from mission.show import render
+
+    tif = tmp_path / "prob.tif"
+    prob = np.zeros((50, 50), np.float32)
+    prob[10:40, 10:40] = 1.0  # a square lake of 300 m in a 500 m tile
+    with rasterio.open(
+        tif,
+        "w",
+        driver="GTiff",
+        width=50,
+        height=50,
+        count=1,
+        dtype="float32",
+        crs="EPSG:32632",
+        transform=from_origin(500000, 5200500, 10, 10),
+    ) as dst:
+        dst.write(prob, 1)
+    g = MissionGraph.from_dict(
+        {
+            "n_nodes": 2,
+            "start": 0,
+            "targets": [1],
+            "xy": [[500150.0, 5200150.0], [500350.0, 5200350.0]],
+            "edges": [{"u": 0, "v": 1, "length": 283.0}],
+            "stochastic_edges": [],
+        }
+    )
+    gpath = tmp_path / "g.graph.json"
+    g.save(gpath)
+    plain, over = tmp_path / "plain.png", tmp_path / "over.png"
+    render(gpath, plain)
+    render(gpath, over, raster=tif)
+
+    def blue_share(p: Path) -> float:
+        img = mpimg.imread(p)[..., :3]
+        return float(((img[..., 2] - img[..., 0]) > 0.12).mean())
+
+    assert blue_share(over) > blue_share(plain) + 0.01
