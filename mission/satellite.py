@@ -17,10 +17,8 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
-import os
 import re
 import sys
-import tempfile
 import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -34,6 +32,8 @@ from rasterio.crs import CRS
 from rasterio.errors import RasterioError
 from rasterio.warp import Resampling, reproject
 from tqdm import tqdm
+
+from common.fileio import atomic_target
 
 # SCL classes masked out: 0 no data, 1 saturated/defective, 3 cloud shadow, 8/9 cloud medium/high
 # probability, 10 thin cirrus, 11 snow/ice.
@@ -393,34 +393,21 @@ def write_probability(
         raise SatelliteError(f"prob {prob.shape} and n_valid {n_valid.shape} must be equal 2-D")
     if not np.all(np.isfinite(prob)) or prob.min() < 0 or prob.max() > 1:
         raise SatelliteError("probability must be finite and within [0, 1]")
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp.tif", dir=p.parent)
-    os.close(fd)
-    try:
-        profile = {
-            "driver": "GTiff",
-            "width": prob.shape[1],
-            "height": prob.shape[0],
-            "count": 2,
-            "dtype": "float32",
-            "crs": crs,
-            "transform": transform,
-            "compress": "deflate",
-        }
-        with rasterio.open(tmp, "w", **profile) as ds:
-            ds.write(prob.astype(np.float32), 1)
-            ds.write(n_valid.astype(np.float32), 2)
-            ds.set_band_description(1, "water_probability")
-            ds.set_band_description(2, "n_valid")
-        with open(tmp, "rb") as f:
-            os.fsync(f.fileno())
-        os.replace(tmp, p)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    profile = {
+        "driver": "GTiff",
+        "width": prob.shape[1],
+        "height": prob.shape[0],
+        "count": 2,
+        "dtype": "float32",
+        "crs": crs,
+        "transform": transform,
+        "compress": "deflate",
+    }
+    with atomic_target(p, suffix=".tmp.tif") as tmp, rasterio.open(tmp, "w", **profile) as ds:
+        ds.write(prob.astype(np.float32), 1)
+        ds.write(n_valid.astype(np.float32), 2)
+        ds.set_band_description(1, "water_probability")
+        ds.set_band_description(2, "n_valid")
     return p
 
 

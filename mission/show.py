@@ -18,9 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -35,6 +33,7 @@ import numpy as np  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 
+from common.fileio import atomic_target
 from mission.graph import GraphError, MissionGraph  # noqa: E402
 from mission.policy import Policy, PolicyError  # noqa: E402
 
@@ -598,18 +597,8 @@ def render(path_in: str | Path, out_png: str | Path, raster: str | Path | None =
     fig = figure_for(obj, raster=raster)
     out = Path(out_png)
     try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".png", dir=out.parent)
-        os.close(fd)
-        try:
+        with atomic_target(out, suffix=".png") as tmp:
             fig.savefig(tmp, dpi=DPI, format="png")
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(tmp, 0o666 & ~umask)
-            os.replace(tmp, out)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
     finally:
         plt.close(fig)
     return out
