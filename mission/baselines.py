@@ -21,6 +21,7 @@ discovery. Distances in metres.
 
 from __future__ import annotations
 
+import abc
 import heapq
 import itertools
 import math
@@ -94,9 +95,10 @@ def step_towards(
     return ("move", goal)
 
 
-class _Optimistic:
+class _Optimistic(abc.ABC):
     """Shared skeleton: pick a goal among remaining targets, walk there optimistically."""
 
+    @abc.abstractmethod
     def goal(
         self,
         dist: list[float],
@@ -106,8 +108,7 @@ class _Optimistic:
         info: str,
         visited: frozenset[int],
     ) -> int:
-        """The target to head for (subclasses)."""
-        raise NotImplementedError
+        """The target to head for among ``remaining`` (each subclass's rule)."""
 
     def decide(self, graph: MissionGraph, at: int, visited: frozenset[int], info: str) -> Action:
         """The action for a state; memoised, since a decision depends on the state alone and
