@@ -6,6 +6,7 @@
     asv mission show GRAPH|POLICY [--raster prob.tif] -o out.png
     asv mission water SCENES... [--from DATE --to DATE] -o prob.tif
     asv mission synth --seed S -o DIR
+    asv mission build prob.tif --targets T.geojson --start LAT,LON -o lake.graph.json
 
 ``solve`` writes a policy file (the expected cost and the action DAG); a
 malformed graph is refused with the reason and nothing is written. ``bench``
@@ -31,7 +32,12 @@ from mission.graph import GraphError, MissionGraph, load_instances
 from mission.pcctp import SolverConfig, SolverError, solve
 
 POLICY_VERSION = 1
-SUBTOOLS = {"show": "mission.show", "water": "mission.satellite", "synth": "mission.synth"}
+SUBTOOLS = {
+    "show": "mission.show",
+    "water": "mission.satellite",
+    "synth": "mission.synth",
+    "build": "mission.lakegraph",
+}
 
 
 def policy_document(

@@ -130,6 +130,15 @@ def _path(x: object, where: str) -> Polyline:
     return tuple(out)
 
 
+def _path_ll(x: object, where: str) -> Polyline:
+    """A WGS84 polyline (list of ``[lat, lon]`` in degrees) as a tuple of float pairs."""
+    points = _path(x, where)
+    for i, (lat, lon) in enumerate(points):
+        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+            _fail(f"{where}[{i}] [{lat}, {lon}] is not a [lat, lon] in degrees")
+    return points
+
+
 def _jsonable(value: Any) -> Any:
     """Tuples (paths, targets) as lists, arrays as nested lists, numpy scalars as Python."""
     if isinstance(value, tuple | list):
@@ -153,6 +162,8 @@ def _check_link(e: Edge | StochasticEdge, where: str, n_nodes: int) -> None:
     _finite(e.length, f"{where}: length", lo=0.0)
     if e.path is not None:
         _path(e.path, f"{where}: path")
+    if e.path_ll is not None:
+        _path_ll(e.path_ll, f"{where}: path_ll")
 
 
 # Parser of each edge field, from its JSON value (named in the messages).
@@ -164,6 +175,7 @@ _PARSERS: dict[str, Callable[[Any, str], Any]] = {
     "cost_blocked": _number,
     "kind": _str,
     "path": _path,
+    "path_ll": _path_ll,
 }
 
 
@@ -200,12 +212,14 @@ class Edge:
         u, v: end node ids.
         length: traversal cost, metres (>= 0, finite; zero is legal).
         path: optional ENU polyline in metres, for plotting and the executor.
+        path_ll: optional same polyline as WGS84 ``[lat, lon]`` degrees (satellite pipeline).
     """
 
     u: int
     v: int
     length: float
     path: Polyline | None = None
+    path_ll: Polyline | None = None
 
     @classmethod
     def from_dict(cls, d: Mapping, where: str = "edge") -> Edge:
@@ -230,6 +244,7 @@ class StochasticEdge:
         cost_blocked: cost in metres of an attempt that finds the edge blocked
             (the boat ends where it started); ``None`` means ``length``.
         path: optional ENU polyline in metres.
+        path_ll: optional same polyline as WGS84 ``[lat, lon]`` degrees.
     """
 
     u: int
@@ -239,6 +254,7 @@ class StochasticEdge:
     kind: str = "pinch"
     cost_blocked: float | None = None
     path: Polyline | None = None
+    path_ll: Polyline | None = None
 
     @property
     def blocked_cost(self) -> float:

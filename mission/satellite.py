@@ -31,6 +31,7 @@ from affine import Affine
 from rasterio.crs import CRS
 from rasterio.errors import RasterioError
 from rasterio.warp import Resampling, reproject
+from scipy import ndimage
 from tqdm import tqdm
 
 from common.fileio import atomic_target
@@ -38,6 +39,10 @@ from common.fileio import atomic_target
 # SCL classes masked out: 0 no data, 1 saturated/defective, 3 cloud shadow, 8/9 cloud medium/high
 # probability, 10 thin cirrus, 11 snow/ice.
 MASKED_SCL = (0, 1, 3, 8, 9, 10, 11)
+# Cloud and shadow masks grow by this many 10 m cells: the SCL misses the thin veil at a
+# cloud's edge, whose pixels would otherwise count as land (a common buffering step).
+CLOUD_SCL = (3, 8, 9, 10)
+CLOUD_BUFFER_PX = 3
 RASTER_SUFFIXES = (".tif", ".tiff", ".jp2")
 # MTD_MSIL2A.xml band_id of each band (0 = B01 ... 7 = B08).
 MTD_BAND_ID = {"B03": "2", "B08": "7"}
@@ -160,7 +165,10 @@ def _make_scene(
     date: str,
     name: str,
 ) -> Scene:
-    valid = (g_dn != 0) & (n_dn != 0) & ~np.isin(scl, MASKED_SCL)
+    cloudy = np.isin(scl, CLOUD_SCL)
+    if CLOUD_BUFFER_PX and cloudy.any():
+        cloudy = ndimage.binary_dilation(cloudy, np.ones((3, 3), bool), CLOUD_BUFFER_PX)
+    valid = (g_dn != 0) & (n_dn != 0) & ~np.isin(scl, MASKED_SCL) & ~cloudy
     green = ((g_dn.astype(np.float32) + np.float32(g_off)) / np.float32(10000)).astype(np.float32)
     nir = ((n_dn.astype(np.float32) + np.float32(n_off)) / np.float32(10000)).astype(np.float32)
     valid &= np.isfinite(green) & np.isfinite(nir)

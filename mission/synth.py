@@ -6,9 +6,11 @@ The lake lives on a UTM grid (EPSG:32632, 10 m pixels, origin near E 500000,
 N 5200000). Its shape comes from a height field: two noise-warped basins
 (smoothed seeded noise, thresholded), shallow bays on the main basin's shore, an
 island, and a narrow strait (2-4 px wide) joining the basins whose floor sits
-exactly at the mean water level. Each date has its own water level (half of the
-dates above the mean, half below), so the strait is open on some dates and
-closed on others, and the bays grow and shrink.
+exactly at the mean water level. Each date has its own water level (two thirds of
+the dates above the strait floor, the rest below), so the strait is open on some
+dates and closed on others (stochastic water, p ~ 0.67), and the bays grow and
+shrink. Twelve dates by default: one misclassified date in open water then still
+leaves p = 11/12 > 0.9 (deterministic water).
 
 Written to ``DIR``:
 
@@ -20,7 +22,7 @@ Written to ``DIR``:
   8/9 cloud medium/high probability, 10 thin cirrus.
 - ``truth_prob.tif``: float32, band 1 = fraction of dates a pixel is water
   (before clouds), band 2 = number of dates (the water-probability format).
-- ``targets.geojson``: five WGS84 points T1..T5 in always-water >= 5 px from
+- ``targets.geojson``: ``n_targets`` (5) WGS84 points T1, T2, .. in always-water >= 5 px from
   the shore; ``start.json``: {"lat", "lon"} of an always-water pixel near the shore.
 
 Reflectance model: water green 0.04-0.08 / NIR 0.01-0.03 (turbid water higher),
@@ -64,6 +66,12 @@ SCL_CLOUD_HIGH = 9
 SCL_CIRRUS = 10
 SCL_SNOW = 11
 SCL_CLOUD_CLASSES = (SCL_CLOUD_MED, SCL_CLOUD_HIGH, SCL_CIRRUS)
+
+VEIL_PX = 3.0
+"""e-folding width (cells) of the semi-transparent veil around each cloud."""
+
+OPEN_FRACTION = 2.0 / 3.0
+"""Fraction of the dates whose water level opens the strait (truth p ~ 0.67: stochastic water)."""
 
 
 @dataclass
@@ -153,7 +161,9 @@ def _dates(rng: np.random.Generator, n_dates: int) -> list[str]:
 
 
 def _levels(rng: np.random.Generator, n_dates: int) -> np.ndarray:
-    signs = np.array([1.0 if i % 2 == 0 else -1.0 for i in range(n_dates)])
+    """Per-date water level: above the strait floor (open) on about two thirds of the dates."""
+    n_open = min(n_dates - 1, max(1, round(OPEN_FRACTION * n_dates)))
+    signs = np.array([1.0 if i < n_open else -1.0 for i in range(n_dates)])
     return rng.permutation(signs) * rng.uniform(0.02, 0.07, size=n_dates)
 
 
@@ -212,8 +222,9 @@ def synth_lake(
     out_dir: str | Path,
     seed: int = 0,
     size_px: int = 300,
-    n_dates: int = 6,
+    n_dates: int = 12,
     res_m: float = 10.0,
+    n_targets: int = 5,
 ) -> SynthLake:
     """Write a procedural lake's S2-like L2A stack and truth to ``out_dir``."""
     if size_px < 120 or size_px % 2:
@@ -248,6 +259,8 @@ def synth_lake(
         date, lev = dates[t], float(levels[t])
         water[t] = h < lev
         frac = np.clip((lev - h) / grad + 0.5, 0.0, 1.0)
+        # The strait is a dredged channel with steep banks: its pixels are pure.
+        frac = np.where(channel, (h < lev).astype(float), frac)
         gain = rng.uniform(0.8, 1.25)
         g = gain * (frac * water_g + (1 - frac) * land_g)
         nir = gain * (frac * water_n + (1 - frac) * land_n)
@@ -258,7 +271,11 @@ def synth_lake(
         # Clouds: smooth blobs, threshold at the quantile giving the drawn fraction.
         cf = _noise(rng, (n, n), n / rng.uniform(9.0, 14.0))
         thr = float(np.quantile(cf, 1.0 - rng.uniform(0.06, 0.12)))
-        alpha = np.clip((cf - thr + 0.3) / 1.0, 0.0, 1.0)
+        # Opacity 0.3 at the cloud edge rising to 1 inside; outside, a thin veil that fades
+        # over VEIL_PX cells whatever the lake's size (the SCL does not flag it).
+        inside = cf > thr
+        veil = 0.3 * np.exp(-ndimage.distance_transform_edt(~inside) / VEIL_PX)
+        alpha = np.where(inside, np.clip(cf - thr + 0.3, 0.0, 1.0), veil)
         cloud_b = rng.uniform(0.35, 0.6)
         g = (1 - alpha) * g + alpha * cloud_b
         nir = (1 - alpha) * nir + alpha * (cloud_b + 0.03)
@@ -302,7 +319,7 @@ def synth_lake(
     strait_pixels = np.argwhere(strait)
     island_mask = ndimage.binary_fill_holes(island_h > levels.max()) & (truth == 0)
 
-    tpix = _pick_targets(truth)
+    tpix = _pick_targets(truth, n_targets)
     lon, lat = _pix_to_lonlat(transform, tpix)
     targets = [(f"T{i + 1}", float(lat[i]), float(lon[i])) for i in range(len(tpix))]
     features = [
@@ -342,7 +359,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("-o", "--out", required=True, help="output directory")
     p.add_argument("--size", type=int, default=300, help="grid size in 10 m pixels (even)")
-    p.add_argument("--dates", type=int, default=6, help="number of dates")
+    p.add_argument("--dates", type=int, default=12, help="number of dates")
     a = p.parse_args(argv)
     lake = synth_lake(a.out, seed=a.seed, size_px=a.size, n_dates=a.dates)
     print(

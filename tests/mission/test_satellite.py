@@ -9,8 +9,10 @@ import pytest
 import rasterio
 from rasterio.crs import CRS
 from rasterio.transform import from_origin
+from scipy import ndimage
 
 from mission.satellite import (
+    CLOUD_BUFFER_PX,
     SatelliteError,
     load_scene,
     main,
@@ -156,7 +158,11 @@ def test_probability_strip_half_and_cloud_counts(tmp_path: Path) -> None:
     assert abs(float(prob[strip].mean()) - 0.5) < 0.03
     assert float(prob[DISK].mean()) > 0.97
     assert float(prob[~DISK & ~strip].mean()) < 0.03
-    expected = np.where(cloud10, 3, 4)
+    # Cloud cells grow by CLOUD_BUFFER_PX cells in every direction (a square buffer).
+    side = 2 * CLOUD_BUFFER_PX + 1
+    buffered = ndimage.binary_dilation(cloud10, np.ones((side, side), bool))
+    assert buffered.sum() > cloud10.sum()
+    expected = np.where(buffered, 3, 4)
     np.testing.assert_array_equal(n_valid, expected)
     # date range keeps the first two dates only: the strip is then water
     prob2, n2, _, _ = water_probability(folders, "2023-06-01", "2023-06-15")
@@ -185,13 +191,14 @@ def test_multiband_geotiff(tmp_path: Path) -> None:
         descriptions=["SCL", "B08", "B03"],
     )
     sc = load_scene(p)
-    assert int((~sc.valid).sum()) == 25
+    masked = (5 + CLOUD_BUFFER_PX) ** 2  # the 5 x 5 corner cloud and its buffer
+    assert int((~sc.valid).sum()) == masked
     mask, _ = water_mask(sc)
     assert float((mask == DISK)[sc.valid].mean()) > 0.97
     out = tmp_path / "prob.tif"
     assert main([str(p), "-o", str(out)]) == 0
     with rasterio.open(out) as ds:
-        assert int(ds.read(2).sum()) == N * N - 25
+        assert int(ds.read(2).sum()) == N * N - masked
 
 
 def _refused(tmp_path: Path, capsys, args: list[str], needle: str) -> None:
