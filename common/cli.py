@@ -177,26 +177,27 @@ def cmd_up(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    """The main job so far: plan the bundled example lake exactly (``asv mission solve``),
-    then run the bundled local stack for a few seconds and print ``asv status``."""
+    """The main job so far: the offline pipeline on the bundled example lake (probability
+    raster → graph → exact policy → pictures, ``mission.demo``), then the bundled local
+    stack for a few seconds and ``asv status``."""
     import time
 
     from common import bustools
     from common.bus import Bus, BusConfig
     from common.supervisor import Supervisor, load_stack
+    from mission.demo import print_summary, run_offline
 
-    example = Path(__file__).resolve().parents[1] / "mission" / "examples" / "lake.graph.json"
     out = Path(args.out)
-    print(f"== 1/2 offline: solving {example.name} exactly (PCCTP-AO*)", flush=True)
-    rc = int(
-        importlib.import_module("mission.cli").main(
-            ["solve", str(example), "-o", str(out / "example-lake.policy.json")]
-        )
-        or 0
+    print(
+        "== 1/2 offline: example lake, water probability -> graph -> exact policy -> pictures",
+        flush=True,
     )
-    if rc:
-        return rc
-    print(f"   policy written to {out / 'example-lake.policy.json'}", flush=True)
+    try:
+        res = run_offline(out)
+    except (ValueError, OSError) as e:  # LakeGraphError, GraphError, SolverError
+        print(f"asv demo: offline pipeline failed: {e}", file=sys.stderr)
+        return 2
+    print_summary(res)
     print(
         f"== 2/2 onboard: the bundled local stack for {args.duration:g} s, then asv status",
         flush=True,
