@@ -530,7 +530,8 @@ def _paths_from(
         if not np.isfinite(cost[e]) or not np.isfinite(cum[e]):
             out.append(None)
         else:
-            out.append(np.asarray(mcp.traceback(e), int))
+            path = np.asarray(mcp.traceback(e), int)
+            out.append(path if len(path) > 1 else np.repeat(path, 2, axis=0))  # same cell
     return out
 
 
@@ -634,9 +635,11 @@ def _prune_stochastic(
         full = _optimistic_distances(n, links)[:n_mission, :n_mission]
         without = _optimistic_distances(n, links, skip=k)[:n_mission, :n_mission]
         lost = np.isfinite(full) & ~np.isfinite(without)
-        diff = np.where(lost, 1e9, np.where(np.isfinite(full), without - full, 0.0))
-        return float(np.triu(np.nan_to_num(diff, nan=0.0), 1).sum())
+        both = np.isfinite(full) & np.isfinite(without)
+        diff = np.where(lost, 1e9, np.where(both, without - np.where(both, full, 0.0), 0.0))
+        return float(np.triu(np.where(both | lost, diff, 0.0), 1).sum())
 
+    capped = 0
     while True:
         sto = [k for k, e in enumerate(links) if e.kind != "det"]
         if not sto:
@@ -645,12 +648,13 @@ def _prune_stochastic(
         worst = min(sto, key=lambda k: gains[k])
         if gains[worst] > tol and len(sto) <= cfg.max_stochastic_edges:
             break
+        capped += gains[worst] > tol
         links = links[:worst] + links[worst + 1 :]
-    n_after = sum(e.kind != "det" for e in links)
-    if n_before > cfg.max_stochastic_edges and n_after == cfg.max_stochastic_edges:
+    if capped:
         report.warnings.append(
-            f"kept the {n_after} most useful stochastic edges (max_stochastic_edges); "
-            "the exact solver is exponential in their number"
+            f"dropped {capped} useful stochastic edge(s) of {n_before} to keep at most "
+            f"{cfg.max_stochastic_edges} (max_stochastic_edges); the exact solver is "
+            "exponential in their number"
         )
     return links
 
@@ -826,9 +830,9 @@ def build_graph(
     graph = MissionGraph(
         n_nodes=len(order),
         start=0,
-        targets=list(range(1, n_mission)),
-        edges=edges,
-        stochastic_edges=sto_edges,
+        targets=tuple(range(1, n_mission)),
+        edges=tuple(edges),
+        stochastic_edges=tuple(sto_edges),
         name=name,
         xy=np.stack([xe[order], yn[order]], axis=1).round(2),
         origin={"lat0": origin.lat0, "lon0": origin.lon0},
