@@ -57,3 +57,11 @@ def test_summary_names_the_figures(demo, capsys) -> None:
     out = capsys.readouterr().out
     assert f"{demo.summary['expected_cost_m']:.0f} m" in out
     assert str(demo.policy) in out and "pinch" in out
+
+
+def test_shipped_example_graph_is_what_the_pipeline_builds(demo) -> None:
+    shipped = MissionGraph.load(EXAMPLE / "lake.graph.json").to_dict()
+    fresh = MissionGraph.load(demo.graph).to_dict()
+    assert shipped["raster"] == "prob.tif"  # relative to the graph file
+    shipped.pop("raster"), fresh.pop("raster")
+    assert shipped == fresh
