@@ -1,0 +1,99 @@
+"""``asv run sim [--scenario FILE]``: the simulator process.
+
+Physics at ``physics_hz`` (50) simulator-Hz in scaled time (``ASV_TIME_SCALE``), each tick
+advancing by the clock time elapsed (capped at ``max_step_s`` so a stall never makes the
+boat jump); ``sim/truth`` at 10 Hz and ``mission/origin`` (latched) at 1 Hz on the bus;
+the MAVLink autopilot, Ping360 and Ping1D emulators on their UDP ports (DESIGN "Device
+interfaces"). Without ``--scenario`` the bundled ``sim/scenarios/example.toml`` runs on
+the example lake.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass, field
+from typing import Any
+
+from common import clock
+from common.config import ConfigError
+from common.messages import MissionOrigin, SimTruth
+from common.service import Service, ServiceConfig, run_service, service_argparser
+from sim.runner import SimParams, Simulation
+from sim.scenario import load_scenario
+from sim.world import build_world
+
+
+@dataclass
+class SimConfig(ServiceConfig):
+    """The simulator's settings (TOML-overridable); ``scenario`` "" = the bundled example."""
+
+    scenario: str = ""
+    truth_hz: float = 10.0
+    origin_hz: float = 1.0
+    max_step_s: float = 0.2
+    sim: SimParams = field(default_factory=SimParams)
+
+
+class SimNode(Service):
+    """The simulator: physics, device emulators, ``sim/truth`` and ``mission/origin``."""
+
+    name = "sim"
+    Config = SimConfig
+
+    def setup(self) -> None:
+        cfg: SimConfig = self.config  # type: ignore[assignment]
+        try:
+            scenario = load_scenario(cfg.scenario or None)
+            world = build_world(scenario, res_m=cfg.sim.world_res_m)
+        except (ConfigError, ValueError, OSError) as e:
+            raise ConfigError(f"scenario: {e}") from e
+        self.sim = Simulation(world, cfg.sim)
+        self.log.info(
+            "scenario %s: %d stochastic edges, blocked %s; devices %s",
+            scenario.name,
+            len(world.blocked),
+            sorted(k for k, b in world.blocked.items() if b) or "none",
+            "on" if cfg.sim.devices.enabled else "off",
+        )
+        self._last = clock.now()
+        self.timer(cfg.sim.physics_hz, self.physics, main=True)
+        self.timer(cfg.truth_hz, self.publish_truth)
+        self.timer(cfg.origin_hz, self.publish_origin)
+
+    def physics(self) -> None:
+        now = clock.now()
+        dt = min(max(0.0, now - self._last), self.config.max_step_s)  # type: ignore[attr-defined]
+        self._last = now
+        if dt <= 0:
+            return
+        before = len(self.sim.events)
+        self.sim.step(dt, now)
+        for ev in self.sim.events[before:]:
+            self.count(f"fault.{ev.kind}.{'on' if ev.active else 'off'}")
+
+    def publish_truth(self) -> None:
+        t = self.sim.truth()
+        self.publish(
+            SimTruth.TOPIC,
+            SimTruth(
+                x=t.x, y=t.y, yaw=t.yaw, v=t.v, collisions=t.collisions, in_contact=t.in_contact
+            ),
+        )
+        self.counters["collisions"] = t.collisions
+
+    def publish_origin(self) -> None:
+        o = self.sim.world.origin
+        self.publish(MissionOrigin.TOPIC, MissionOrigin(lat0=o.lat0, lon0=o.lon0, alt0=o.alt0))
+
+    def teardown(self) -> None:
+        self.sim.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap: argparse.ArgumentParser = service_argparser("sim", "the simulator (lake, boat, devices)")
+    ap.add_argument("--scenario", default=None, help="scenario TOML (default: bundled example)")
+
+    def overrides(args: argparse.Namespace) -> dict[str, Any]:
+        return {"scenario": args.scenario} if args.scenario else {}
+
+    return run_service(SimNode, argv, ap, overrides)

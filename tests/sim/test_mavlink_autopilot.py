@@ -1,0 +1,440 @@
+"""Tests of sim.mavlink_autopilot over real MAVLink 2 / UDP on 127.0.0.1 random ports.
+
+The client is a pymavlink ``udpout`` connection as system 255 / component 191,
+like the vehicle bridge. Either a background thread runs the autopilot's
+``poll``/``update`` against the monotonic clock (``running`` fixture), or the
+test drives them with synthetic times (battery, mixing) so results are exact.
+Expected values are derived by hand from the conventions: ENU yaw 0 = east =
+compass 90 deg; NED velocity x = north; Rover skid steer left = t + s,
+right = t - s, divided by |s| + |t| when that exceeds 1.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Iterator
+
+import pytest
+from helpers import free_port, wait_for
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mav2
+
+from sim.mavlink_autopilot import Autopilot, AutopilotConfig, NavSample
+
+LAT, LON = 47.3769, 8.5417
+# default rates except a 10 Hz HEARTBEAT, so tests need not wait a second for one
+FAST_HB = {**AutopilotConfig().rates_hz, "HEARTBEAT": 10.0}
+
+
+def sample(**kw) -> NavSample:  # noqa: ANN003
+    base = dict(lat=LAT, lon=LON, alt_m=406.0, gps_lat=LAT + 1e-5, gps_lon=LON - 2e-5)
+    base.update(kw)
+    return NavSample(**base)
+
+
+class Gcs:
+    """A MAVLink 2 client as the vehicle bridge is (sysid 255), with a heartbeat thread."""
+
+    def __init__(self, port: int, sysid: int = 255) -> None:
+        self.conn = mavutil.mavlink_connection(
+            f"udpout:127.0.0.1:{port}", source_system=sysid, source_component=191
+        )
+        self.conn.mav = mav2.MAVLink(self.conn, srcSystem=sysid, srcComponent=191)
+        self.conn.mav.robust_parsing = True
+        self.conn.WIRE_PROTOCOL_VERSION = "2.0"
+        self.conn.first_byte = False
+        self.mav = self.conn.mav
+        self.beating = threading.Event()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._beat, daemon=True)
+
+    def heartbeat(self) -> None:
+        self.mav.heartbeat_send(
+            mav2.MAV_TYPE_ONBOARD_CONTROLLER, mav2.MAV_AUTOPILOT_INVALID, 0, 0, 0
+        )
+
+    def start_heartbeats(self) -> None:
+        self.beating.set()
+        if not self._thread.is_alive():
+            self._thread.start()
+
+    def _beat(self) -> None:
+        while not self._stop.is_set():
+            if self.beating.is_set():
+                self.heartbeat()
+            self._stop.wait(0.1)
+
+    def recv(self, mtype: str, timeout: float = 3.0, cond=None):  # noqa: ANN001, ANN201
+        t_end = time.monotonic() + timeout
+        while (left := t_end - time.monotonic()) > 0:
+            m = self.conn.recv_match(type=mtype, blocking=True, timeout=left)
+            if m is not None and (cond is None or cond(m)):
+                return m
+        raise AssertionError(f"no {mtype} within {timeout} s")
+
+    def drain(self) -> int:
+        n = 0
+        while self.conn.recv_match(blocking=False) is not None:
+            n += 1
+        return n
+
+    def command(self, cmd: int, *params: float, timeout: float = 3.0) -> int:
+        p = list(params) + [0.0] * (7 - len(params))
+        self.mav.command_long_send(1, 1, cmd, 0, *p)
+        return self.recv("COMMAND_ACK", timeout, lambda m: m.command == cmd).result
+
+    def set_mode(self, custom_mode: int) -> int:
+        self.mav.set_mode_send(1, mav2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom_mode)
+        return self.recv("COMMAND_ACK", 3.0, lambda m: m.command == 11).result
+
+    def barrier(self) -> None:
+        """Return once everything sent before has been handled (its own ACK came back)."""
+        self.command(mav2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1)
+
+    def rc(self, steer: int, throttle: int) -> None:
+        U = 65535
+        self.mav.rc_channels_override_send(1, 1, steer, U, throttle, U, U, U, U, U)
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(1.0)
+        self.conn.close()
+
+
+class Loop:
+    """Runs ``ap.poll``/``ap.update`` at ~200 Hz on the monotonic clock in a thread."""
+
+    def __init__(self, ap: Autopilot, nav: NavSample) -> None:
+        self.ap, self.nav = ap, nav
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            t = time.monotonic()
+            self.ap.poll(t)
+            self.ap.update(t, self.nav)
+            time.sleep(0.005)
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+
+
+def make(**cfg_kw) -> tuple[Autopilot, Gcs]:  # noqa: ANN003
+    port = free_port()
+    ap = Autopilot(AutopilotConfig(endpoint=f"udpin:127.0.0.1:{port}", **cfg_kw))
+    return ap, Gcs(port)
+
+
+@pytest.fixture
+def running(request) -> Iterator[tuple[Autopilot, Gcs, Loop]]:  # noqa: ANN001
+    cfg_kw = {"rates_hz": FAST_HB, **getattr(request, "param", {})}
+    ap, gcs = make(**cfg_kw)
+    loop = Loop(ap, sample())
+    gcs.start_heartbeats()
+    try:
+        yield ap, gcs, loop
+    finally:
+        loop.stop()
+        gcs.close()
+        ap.close()
+
+
+# ---------------------------------------------------------------- telemetry
+
+
+@pytest.mark.parametrize(
+    "yaw, ve, vn, hdg, vx, vy, yaw_ned",
+    [
+        (0.0, 1.0, 0.0, 9000, 0, 100, math.pi / 2),  # east
+        (math.pi / 2, 0.0, 2.0, 0, 200, 0, 0.0),  # north
+        (-3 * math.pi / 4, -1.0, -1.0, 22500, -100, -100, -3 * math.pi / 4),  # south-west
+    ],
+)
+def test_telemetry_units(running, yaw, ve, vn, hdg, vx, vy, yaw_ned) -> None:  # noqa: ANN001
+    ap, gcs, loop = running
+    loop.nav = sample(yaw=yaw, yaw_rate=0.2, vx_east=ve, vy_north=vn, hdop=1.3, satellites=9)
+    hb = gcs.recv("HEARTBEAT", cond=lambda m: m.get_srcSystem() == 1)
+    assert hb.get_msgbuf()[0] == 0xFD  # MAVLink 2 framing
+    assert hb.type == mav2.MAV_TYPE_SURFACE_BOAT
+    assert hb.autopilot == mav2.MAV_AUTOPILOT_ARDUPILOTMEGA
+    assert hb.base_mode & mav2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    assert not hb.base_mode & mav2.MAV_MODE_FLAG_SAFETY_ARMED
+    assert hb.custom_mode == mav2.ROVER_MODE_MANUAL
+
+    gcs.drain()
+    gp = gcs.recv("GLOBAL_POSITION_INT", cond=lambda m: m.vx == vx and m.vy == vy)
+    assert gp.hdg == hdg
+    assert (gp.lat, gp.lon) == (round(LAT * 1e7), round(LON * 1e7))
+    assert gp.alt == 406000 and gp.relative_alt == 0 and gp.vz == 0
+
+    gr = gcs.recv("GPS_RAW_INT")
+    assert gr.fix_type == mav2.GPS_FIX_TYPE_3D_FIX
+    assert (gr.lat, gr.lon) == (round((LAT + 1e-5) * 1e7), round((LON - 2e-5) * 1e7))
+    assert gr.eph == 130 and gr.satellites_visible == 9
+    assert gr.vel == round(math.hypot(ve, vn) * 100)
+    assert gr.cog == hdg  # course over ground = heading when moving along the bow
+
+    att = gcs.recv("ATTITUDE")
+    assert math.isclose(math.cos(att.yaw), math.cos(yaw_ned), abs_tol=1e-5)
+    assert math.isclose(math.sin(att.yaw), math.sin(yaw_ned), abs_tol=1e-5)
+    assert att.yawspeed == pytest.approx(-0.2)  # CCW 0.2 rad/s = clockwise -0.2
+
+
+@pytest.mark.parametrize("running", [{"rates_hz": AutopilotConfig().rates_hz}], indirect=True)
+def test_telemetry_rates(running) -> None:  # noqa: ANN001
+    ap, gcs, _ = running
+    gcs.recv("GLOBAL_POSITION_INT")
+    gcs.drain()
+    counts: dict[str, int] = {}
+    t_end = time.monotonic() + 2.0
+    while (left := t_end - time.monotonic()) > 0:
+        m = gcs.conn.recv_match(blocking=True, timeout=left)
+        if m is not None:
+            counts[m.get_type()] = counts.get(m.get_type(), 0) + 1
+    assert 16 <= counts.get("GLOBAL_POSITION_INT", 0) <= 24
+    assert 16 <= counts.get("ATTITUDE", 0) <= 24
+    assert 8 <= counts.get("GPS_RAW_INT", 0) <= 12
+    for name in ("HEARTBEAT", "SYS_STATUS", "BATTERY_STATUS"):
+        assert 1 <= counts.get(name, 0) <= 3, name
+
+
+# ---------------------------------------------------- arming, modes, RC override
+
+
+@pytest.mark.parametrize("running", [{"rc_timeout_s": 0.5}], indirect=True)
+def test_arm_mode_and_rc_override(running) -> None:  # noqa: ANN001
+    ap, gcs, _ = running
+    gcs.recv("HEARTBEAT")
+    gcs.rc(1500, 1900)
+    gcs.barrier()
+    assert ap.thrust() == (0.0, 0.0)  # disarmed: overrides give no thrust
+
+    assert gcs.command(mav2.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav2.MAV_RESULT_ACCEPTED
+    assert ap.armed
+    hb = gcs.recv("HEARTBEAT", cond=lambda m: m.base_mode & mav2.MAV_MODE_FLAG_SAFETY_ARMED)
+    assert hb.system_status == mav2.MAV_STATE_ACTIVE
+    assert gcs.set_mode(mav2.ROVER_MODE_MANUAL) == mav2.MAV_RESULT_ACCEPTED
+
+    def thrust_after(steer: int, throttle: int) -> tuple[float, float]:
+        gcs.rc(steer, throttle)
+        gcs.barrier()
+        return ap.thrust()
+
+    assert thrust_after(1500, 1900) == pytest.approx((1.0, 1.0))
+    assert thrust_after(1700, 1500) == pytest.approx((0.5, -0.5))  # right turn: left faster
+    assert thrust_after(1300, 1700) == pytest.approx((0.0, 1.0))
+    # saturated: s = t = 1 -> both halved -> (1, 0), not clipped (2 -> 1, 0)
+    assert thrust_after(1900, 1900) == pytest.approx((1.0, 0.0))
+    assert thrust_after(1500, 1100) == pytest.approx((-1.0, -1.0))
+
+    # a system other than 255 cannot drive the boat
+    before, ignored = ap.thrust(), ap.counters["ignored_sysid"]
+    gcs.mav.srcSystem = 200
+    gcs.rc(1100, 1900)
+    gcs.mav.srcSystem = 255
+    gcs.barrier()
+    assert ap.counters["ignored_sysid"] == ignored + 1
+    assert ap.thrust() == before
+
+    # override older than rc_timeout_s -> neutral
+    thrust_after(1500, 1900)
+    assert wait_for(lambda: ap.thrust() == (0.0, 0.0), timeout=2.0)
+
+    # unknown / unemulated mode refused, mode unchanged
+    assert gcs.set_mode(mav2.ROVER_MODE_AUTO) == mav2.MAV_RESULT_FAILED
+    assert ap.mode == "MANUAL"
+    # DO_SET_MODE to HOLD: no thrust even with fresh overrides
+    res = gcs.command(
+        mav2.MAV_CMD_DO_SET_MODE, mav2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mav2.ROVER_MODE_HOLD
+    )
+    assert res == mav2.MAV_RESULT_ACCEPTED
+    assert gcs.recv("HEARTBEAT", cond=lambda m: m.custom_mode == mav2.ROVER_MODE_HOLD)
+    assert thrust_after(1500, 1900) == (0.0, 0.0)
+    assert gcs.set_mode(mav2.ROVER_MODE_MANUAL) == mav2.MAV_RESULT_ACCEPTED
+    assert thrust_after(1500, 1900) == pytest.approx((1.0, 1.0))
+
+    assert gcs.command(mav2.MAV_CMD_COMPONENT_ARM_DISARM, 0) == mav2.MAV_RESULT_ACCEPTED
+    assert thrust_after(1500, 1900) == (0.0, 0.0)
+    assert gcs.recv("HEARTBEAT", cond=lambda m: not m.base_mode & mav2.MAV_MODE_FLAG_SAFETY_ARMED)
+
+    # commands the emulator does not implement are refused, not silently dropped
+    assert gcs.command(mav2.MAV_CMD_NAV_RETURN_TO_LAUNCH) == mav2.MAV_RESULT_UNSUPPORTED
+
+
+def test_pilot_steer_type_and_deadzone_synthetic_time() -> None:
+    """PILOT_STEER_TYPE 0 flips steering when reversing; RCx_DZ widens neutral."""
+    results = {}
+    for kw in ({"pilot_steer_type": 3}, {"pilot_steer_type": 0}, {"rc_deadzone_pwm": 30}):
+        ap, gcs = make(rc_timeout_s=1e9, failsafe_timeout_s=1e9, **kw)
+        try:
+            gcs.heartbeat()
+            gcs.mav.command_long_send(
+                1, 1, mav2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0
+            )
+            gcs.rc(1700, 1100)
+            assert wait_for(lambda ap=ap: (ap.poll(0.0), ap.counters["rx"])[1] >= 3)
+            results[tuple(kw.items())] = ap.thrust(0.0)
+            gcs.rc(1520, 1500)
+            assert wait_for(lambda ap=ap: (ap.poll(0.0), ap.counters["rx"])[1] >= 4)
+            results[tuple(kw.items()) + ("small",)] = ap.thrust(0.0)
+        finally:
+            gcs.close()
+            ap.close()
+    # s = 0.5, t = -1 -> /1.5 -> s = 1/3, t = -2/3
+    assert results[(("pilot_steer_type", 3),)] == pytest.approx((-1 / 3, -1.0))
+    assert results[(("pilot_steer_type", 0),)] == pytest.approx((-1.0, -1 / 3))
+    assert results[(("pilot_steer_type", 3), "small")] == pytest.approx((0.05, -0.05))
+    assert results[(("rc_deadzone_pwm", 30), "small")] == (0.0, 0.0)
+    # with the dead zone, s = (1700 - 1530) / 370 and t = (1100 - 1470) / 370 = -1 (full scale)
+    s = 170 / 370
+    assert results[(("rc_deadzone_pwm", 30),)] == pytest.approx(((-1 + s) / (1 + s), -1.0))
+
+
+# ------------------------------------------------------------------ failsafe
+
+
+@pytest.mark.parametrize(
+    "running", [{"failsafe_timeout_s": 0.5, "rc_timeout_s": 5.0}], indirect=True
+)
+def test_gcs_heartbeat_loss_failsafe_hold(running) -> None:  # noqa: ANN001
+    ap, gcs, _ = running
+    gcs.recv("HEARTBEAT")
+    assert gcs.command(mav2.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav2.MAV_RESULT_ACCEPTED
+    assert gcs.set_mode(mav2.ROVER_MODE_MANUAL) == mav2.MAV_RESULT_ACCEPTED
+    gcs.rc(1500, 1900)
+    assert wait_for(lambda: ap.thrust() == pytest.approx((1.0, 1.0)))
+
+    gcs.beating.clear()
+    t_stop = time.monotonic()
+    time.sleep(0.25)
+    assert ap.mode == "MANUAL"  # not yet: half the timeout
+    assert wait_for(lambda: ap.mode == "HOLD", timeout=3.0)
+    elapsed = time.monotonic() - t_stop
+    assert 0.4 <= elapsed <= 1.5
+    assert ap.thrust() == (0.0, 0.0)
+    hb = gcs.recv("HEARTBEAT", cond=lambda m: m.custom_mode == mav2.ROVER_MODE_HOLD)
+    assert hb.system_status == mav2.MAV_STATE_CRITICAL
+    assert ap.armed  # Rover's FS_ACTION Hold does not disarm
+
+    # heartbeats back: failsafe clears but the boat stays in HOLD ...
+    gcs.start_heartbeats()
+    assert wait_for(lambda: not ap.failsafe_active, timeout=2.0)
+    gcs.rc(1500, 1900)
+    time.sleep(0.3)
+    assert ap.mode == "HOLD" and ap.thrust() == (0.0, 0.0)
+    # ... until the bridge changes mode
+    assert gcs.set_mode(mav2.ROVER_MODE_MANUAL) == mav2.MAV_RESULT_ACCEPTED
+    gcs.rc(1500, 1900)
+    assert wait_for(lambda: ap.thrust() == pytest.approx((1.0, 1.0)))
+
+
+# ------------------------------------------------------------ servo, battery
+
+
+def test_do_set_servo_recorded(running) -> None:  # noqa: ANN001
+    ap, gcs, _ = running
+    gcs.recv("HEARTBEAT")
+    assert gcs.command(mav2.MAV_CMD_DO_SET_SERVO, 9, 1800) == mav2.MAV_RESULT_ACCEPTED
+    assert gcs.command(mav2.MAV_CMD_DO_SET_SERVO, 10, 1100) == mav2.MAV_RESULT_ACCEPTED
+    # a thruster output (SERVO1 = ThrottleLeft) cannot be hijacked; no such channel 40
+    assert gcs.command(mav2.MAV_CMD_DO_SET_SERVO, 1, 1900) == mav2.MAV_RESULT_FAILED
+    assert gcs.command(mav2.MAV_CMD_DO_SET_SERVO, 40, 1900) == mav2.MAV_RESULT_FAILED
+    assert [(c, p) for _, c, p in ap.servo_events] == [(9, 1800), (10, 1100)]
+    assert ap.servo_events[0][0] <= ap.servo_events[1][0]
+
+
+def test_battery_drains_faster_at_full_thrust() -> None:
+    """600 synthetic seconds: 400 W full thrust vs 5 W idle on a 100 Wh pack."""
+    drops, status = {}, {}
+    for label, throttle in (("idle", 1500), ("full", 1900)):
+        ap, gcs = make(
+            rc_timeout_s=1e9,
+            failsafe_timeout_s=1e9,
+            capacity_wh=100.0,
+            idle_w=5.0,
+            full_thrust_w=400.0,
+        )
+        try:
+            gcs.heartbeat()
+            gcs.mav.command_long_send(
+                1, 1, mav2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0
+            )
+            gcs.rc(1500, throttle)
+            assert wait_for(lambda ap=ap: (ap.poll(0.0), ap.counters["rx"])[1] >= 3)
+            assert ap.thrust(0.0) == ((1.0, 1.0) if label == "full" else (0.0, 0.0))
+            v0 = ap.voltage()
+            assert v0 == pytest.approx(16.8)
+            for k in range(6001):
+                ap.update(k * 0.1, sample())
+            drops[label] = v0 - ap.voltage()
+            gcs.drain()
+            ap.update(601.0, sample())  # BATTERY_STATUS due again (1 Hz)
+            status[label] = gcs.recv("BATTERY_STATUS", timeout=2.0)
+        finally:
+            gcs.close()
+            ap.close()
+    # full: 400 W * 600 s = 66.7 Wh of 100 -> SoC 1/3 -> 13.2 + 3.6/3 = 14.4 V
+    assert drops["full"] == pytest.approx(2.4, rel=0.01)
+    # idle: 5 W -> 0.833 Wh -> 0.03 V
+    assert drops["idle"] == pytest.approx(0.03, rel=0.02)
+    assert drops["full"] > 50 * drops["idle"]
+    b = status["full"]
+    assert b.voltages[0] == pytest.approx(14400, abs=10)
+    assert b.battery_remaining == 33
+    assert b.current_battery == pytest.approx(400 / 14.4 * 100, rel=0.02)  # cA
+    assert status["idle"].battery_remaining == 99
+
+
+# -------------------------------------------------------------- link fault
+
+
+def test_link_down_sends_nothing_and_drops_input(running) -> None:  # noqa: ANN001
+    ap, gcs, _ = running
+    gcs.recv("GLOBAL_POSITION_INT")
+    ap.link_down = True
+    time.sleep(0.1)
+    gcs.drain()
+    dropped = ap.counters["dropped"]
+    gcs.mav.command_long_send(1, 1, mav2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    t_end = time.monotonic() + 1.2
+    got = []
+    while (left := t_end - time.monotonic()) > 0:
+        m = gcs.conn.recv_match(blocking=True, timeout=left)
+        if m is not None:
+            got.append(m.get_type())
+    assert got == []
+    assert not ap.armed
+    assert ap.counters["dropped"] > dropped  # the command and our heartbeats
+    ap.link_down = False
+    assert gcs.recv("GLOBAL_POSITION_INT", timeout=1.0)
+    assert gcs.command(mav2.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav2.MAV_RESULT_ACCEPTED
+
+
+# ------------------------------------------------------ GPS fix and arming
+
+
+@pytest.mark.parametrize("running", [{"arming_requires_fix": True}], indirect=True)
+def test_gps_outage_telemetry_and_fix_arming_check(running) -> None:  # noqa: ANN001
+    ap, gcs, loop = running
+    gcs.recv("GPS_RAW_INT", cond=lambda m: m.fix_type == 3)
+    held = sample()
+    loop.nav = sample(fix_ok=False, gps_lat=0.0, gps_lon=0.0, satellites=2)
+    gr = gcs.recv("GPS_RAW_INT", cond=lambda m: m.fix_type != 3)
+    assert gr.fix_type == mav2.GPS_FIX_TYPE_NO_FIX
+    assert gr.eph == 65535 and gr.satellites_visible == 2
+    assert (gr.lat, gr.lon) == (round(held.gps_lat * 1e7), round(held.gps_lon * 1e7))
+
+    assert gcs.command(mav2.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav2.MAV_RESULT_FAILED
+    assert not ap.armed
+    assert gcs.command(mav2.MAV_CMD_COMPONENT_ARM_DISARM, 1, 2989) == mav2.MAV_RESULT_ACCEPTED
+    assert ap.armed
+    gcs.command(mav2.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+    loop.nav = sample()
+    gcs.recv("GPS_RAW_INT", cond=lambda m: m.fix_type == 3)
+    assert gcs.command(mav2.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav2.MAV_RESULT_ACCEPTED
