@@ -11,11 +11,12 @@ the example lake.
 from __future__ import annotations
 
 import argparse
+import sys
 from dataclasses import dataclass, field
 from typing import Any
 
 from common import clock
-from common.config import ConfigError
+from common.config import ConfigError, load
 from common.messages import MissionOrigin, SimTruth
 from common.service import Service, ServiceConfig, run_service, service_argparser
 from sim.runner import SimParams, Simulation
@@ -96,4 +97,12 @@ def main(argv: list[str] | None = None) -> int:
     def overrides(args: argparse.Namespace) -> dict[str, Any]:
         return {"scenario": args.scenario} if args.scenario else {}
 
+    # Refuse a bad config or scenario before any network is opened (exit 2, the reason).
+    args, _ = ap.parse_known_args(argv)
+    try:
+        cfg = load(SimConfig, args.config, overrides(args))
+        load_scenario(cfg.scenario or None)
+    except ConfigError as e:
+        print(f"asv run sim: {e}", file=sys.stderr)
+        return 2
     return run_service(SimNode, argv, ap, overrides)
