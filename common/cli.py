@@ -91,6 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help=f"stack TOML (bundled: {', '.join(sorted(p.stem for p in STACKS.glob('*.toml')))})",
     )
+    up.add_argument("--sim", action="store_true", help="the bundled simulator stack (sim.toml)")
     up.add_argument("--host", default="", help="start only the processes of this host")
     up.add_argument("--time-scale", type=float, default=None, help="override stack.time_scale")
     up.add_argument(
@@ -162,7 +163,10 @@ def cmd_up(args: argparse.Namespace) -> int:
     from common.config import ConfigError
     from common.supervisor import Supervisor, load_stack
 
-    path = args.stack or STACKS / "local.toml"
+    if args.sim and args.stack:
+        print("asv up: --sim and --stack are exclusive", file=sys.stderr)
+        return 2
+    path = STACKS / "sim.toml" if args.sim else args.stack or STACKS / "local.toml"
     if not path.exists() and (STACKS / f"{path}.toml").exists():
         path = STACKS / f"{path}.toml"
     try:

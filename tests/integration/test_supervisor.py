@@ -200,3 +200,12 @@ def test_bad_stack_files_are_refused(tmp_path: Path, body: str, needle: str) -> 
 def test_bundled_stack_loads() -> None:
     st = load_stack(ROOT / "common/stacks/local.toml")
     assert st.stack.router.startswith("tcp/127.0.0.1:")
+
+
+def test_bundled_sim_stack_runs_the_simulator() -> None:
+    from common.cli import entry_point
+
+    st = load_stack(ROOT / "common/stacks/sim.toml")
+    assert st.stack.router.startswith("tcp/127.0.0.1:")
+    (sim,) = [p for p in st.process if p.name == "sim"]
+    assert sim.run == "sim" and entry_point("sim") is not None
