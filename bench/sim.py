@@ -32,7 +32,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
 from brping import Ping1D, Ping360, definitions  # noqa: E402
-from helpers import child_env, free_port, wait_port  # noqa: E402
+from helpers import child_env, free_port, stop_process, wait_port  # noqa: E402
 from mavgcs import Gcs  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mav2  # noqa: E402
 
@@ -84,11 +84,7 @@ def main() -> int:
             return run_window(sim, router, vehicle, ports)
         finally:
             for p in reversed(procs):
-                p.terminate()
-                try:
-                    p.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    p.kill()
+                stop_process(p, 10)
 
 
 def run_window(sim: subprocess.Popen, router: str, vehicle: str, ports: dict) -> int:

@@ -47,6 +47,8 @@ class Ping1DEmulator(PingUdpServer):
     """A Ping1D at ``host:port`` (UDP); see the module docstring."""
 
     device_id = 1
+    device_type = 1  # Ping1D / echosounder
+    firmware = (3, 29, 0)
     payload_dict = PING1D_DICT
 
     def __init__(
@@ -123,25 +125,17 @@ class Ping1DEmulator(PingUdpServer):
 
     def reply(self, req: int) -> bytes | None:
         s = self.state
-        if req == D.COMMON_PROTOCOL_VERSION:
-            return self.pack(req, version_major=1, version_minor=0, version_patch=0, reserved=0)
-        if req == D.COMMON_DEVICE_INFORMATION:
-            return self.pack(
-                req,
-                device_type=1,
-                device_revision=1,
-                firmware_version_major=3,
-                firmware_version_minor=29,
-                firmware_version_patch=0,
-                reserved=0,
-            )
+        common = self.common_reply(req)
+        if common is not None:
+            return common
         if req == D.PING1D_FIRMWARE_VERSION:
+            major, minor, _ = self.firmware
             return self.pack(
                 req,
                 device_type=1,
                 device_model=1,
-                firmware_version_major=3,
-                firmware_version_minor=29,
+                firmware_version_major=major,
+                firmware_version_minor=minor,
             )
         if req == D.PING1D_DEVICE_ID:
             return self.pack(req, device_id=s["device_id"])

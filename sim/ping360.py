@@ -109,6 +109,8 @@ class PingUdpServer:
 
     idle_s = 0.05
     device_id = 1
+    device_type = 0
+    firmware: tuple[int, int, int] = (0, 0, 0)
     payload_dict: dict = definitions.payload_dict_all
 
     def __init__(
@@ -177,6 +179,25 @@ class PingUdpServer:
 
     def pack(self, msg_id: int, **fields) -> bytes:
         return pack(msg_id, self.payload_dict, dst=0, src=self.device_id, **fields)
+
+    def common_reply(self, req: int) -> bytes | None:
+        """The reply to a common request (protocol version, device information), or None.
+
+        ``device_type`` and ``firmware`` (major, minor, patch) are class attributes."""
+        if req == definitions.COMMON_PROTOCOL_VERSION:
+            return self.pack(req, version_major=1, version_minor=0, version_patch=0, reserved=0)
+        if req == definitions.COMMON_DEVICE_INFORMATION:
+            major, minor, patch = self.firmware
+            return self.pack(
+                req,
+                device_type=self.device_type,
+                device_revision=1,
+                firmware_version_major=major,
+                firmware_version_minor=minor,
+                firmware_version_patch=patch,
+                reserved=0,
+            )
+        return None
 
     def nack(self, msg_id: int, text: str) -> bytes:
         self.nacks += 1
@@ -293,6 +314,8 @@ class Ping360Emulator(PingUdpServer):
     """
 
     device_id = 2
+    device_type = 2  # Ping360
+    firmware = (3, 3, 0)
     payload_dict = definitions.payload_dict_all
 
     def __init__(
@@ -368,22 +391,9 @@ class Ping360Emulator(PingUdpServer):
         ):
             req = mid  # brping's legacy request form
         if req is not None:
-            if req == definitions.COMMON_PROTOCOL_VERSION:
-                return [
-                    self.pack(req, version_major=1, version_minor=0, version_patch=0, reserved=0)
-                ]
-            if req == definitions.COMMON_DEVICE_INFORMATION:
-                return [
-                    self.pack(
-                        req,
-                        device_type=2,
-                        device_revision=1,
-                        firmware_version_major=3,
-                        firmware_version_minor=3,
-                        firmware_version_patch=0,
-                        reserved=0,
-                    )
-                ]
+            common = self.common_reply(req)
+            if common is not None:
+                return [common]
             if req == definitions.PING360_DEVICE_DATA:
                 return [self._device_data()]
             return [self.nack(req, "request not supported")]

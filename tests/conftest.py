@@ -8,7 +8,7 @@ import uuid
 from collections.abc import Iterator
 
 import pytest
-from helpers import ROOT, child_env, free_port, wait_port
+from helpers import ROOT, child_env, free_port, stop_process, wait_port
 
 from common.bus import Bus, BusConfig
 
@@ -42,12 +42,7 @@ def router(vehicle: str) -> Iterator[str]:
         wait_port(port)
         yield ep
     finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        stop_process(proc, 5)
 
 
 @pytest.fixture

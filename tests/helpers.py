@@ -93,3 +93,15 @@ def random_small_graph(rng, max_targets: int = 3):  # noqa: ANN001, ANN201
     ]
     targets = rng.sample(range(1, n), rng.randint(1, min(max_targets, n - 1)))
     return small_graph(n, targets, edges, sto)
+
+
+def stop_process(proc, timeout: float = 5.0) -> None:  # noqa: ANN001
+    """SIGTERM a child, SIGKILL it if it is still there after ``timeout`` s, and reap it."""
+    import subprocess
+
+    proc.terminate()
+    try:
+        proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 from brping import Ping1D, Ping360, definitions
-from helpers import ROOT, child_env, free_port, wait_for
+from helpers import ROOT, child_env, free_port, stop_process, wait_for
 from mavgcs import Gcs
 from pymavlink.dialects.v20 import ardupilotmega as mav2
 
@@ -51,12 +51,7 @@ ping1d_port = {ports["p1d"]}
     try:
         yield proc, ports
     finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        stop_process(proc, 10)
 
 
 def test_sim_process_publishes_and_serves_devices(sim_process, client_bus) -> None:
