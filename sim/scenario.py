@@ -39,6 +39,12 @@
     at_s = 60.0
     duration_s = 15.0
 
+    [camera]                         # the rendered frames' light (sim/camera.py)
+    sun_azimuth_deg = 200.0
+    sun_elevation_deg = 40.0
+    exposure = 1.0
+    ripple = 0.4
+
     [boat]                           # the start pose; default: the graph's start node
     x = 0.0
     y = 0.0
@@ -155,6 +161,31 @@ class BathymetrySection:
 
 
 @dataclass
+class CameraSection:
+    """Lighting and look of the rendered camera frames (``sim/camera.py``).
+
+    ``sun_azimuth_deg``: compass degrees; ``sun_elevation_deg`` above the horizon;
+    ``exposure``: image gain (1 = nominal); ``ripple``: wave texture strength (0 calm
+    mirror .. 1 choppy); ``haze``: distance fade to the sky colour (0 .. 1);
+    ``tree_height_m``: mean tree height on the shore (varies along it); ``seed``: textures.
+    """
+
+    sun_azimuth_deg: float = 200.0
+    sun_elevation_deg: float = 40.0
+    exposure: float = 1.0
+    ripple: float = 0.4
+    haze: float = 0.15
+    tree_height_m: float = 12.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not (0.2 <= self.exposure <= 5.0 and 0.0 <= self.ripple <= 1.0):
+            raise ValueError("camera exposure must be in [0.2, 5] and ripple in [0, 1]")
+        if not (0.0 <= self.haze <= 1.0 and self.tree_height_m > 0):
+            raise ValueError("camera haze must be in [0, 1] and tree_height_m > 0")
+
+
+@dataclass
 class Scenario:
     """A whole scenario file (see the module docstring)."""
 
@@ -168,6 +199,7 @@ class Scenario:
     fault: list[FaultSpec] = field(default_factory=list)
     boat: BoatSection = field(default_factory=BoatSection)
     bathymetry: BathymetrySection = field(default_factory=BathymetrySection)
+    camera: CameraSection = field(default_factory=CameraSection)
     base_dir: str = ""
 
     def resolve(self, path: str) -> Path:
