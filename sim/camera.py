@@ -27,7 +27,8 @@ Rendering is per column, then broadcast over rows (no Python loop per pixel):
 Depth imitates a stereo camera on water: NaN on sky and on calm, texture-less water;
 the water plane's depth ``Z = fy h / (r - cy)`` on rippled patches; the *reflection's*
 depth (the mirrored shore's ``Z``) where a calm patch mirrors textured shore; Gaussian
-noise with ``sigma_Z = Z^2 sigma_d / (fx B)`` (``sigma_d`` = 0.25 px); NaN beyond 35 m.
+noise with ``sigma_Z = Z^2 sigma_d / (fx B)`` (``sigma_d`` = 0.1 px, sub-pixel matching);
+NaN beyond 35 m.
 """
 
 from __future__ import annotations
@@ -65,7 +66,7 @@ class CameraConfig:
     forward_m: float = 0.2
     baseline_m: float = 0.12
     max_depth_m: float = 35.0
-    disparity_sigma_px: float = 0.25
+    disparity_sigma_px: float = 0.1
     max_range_m: float = 3000.0
     jpeg_quality: int = 85
 
@@ -225,24 +226,39 @@ class StereoCamera:
     # ------------------------------------------------------------------ rays
 
     def _march(self, px: float, py: float, phi: np.ndarray):
-        """Horizontal distance (m) from (px, py) along bearings ``phi`` (ENU) to land."""
+        """Horizontal distance (m) from (px, py) along bearings ``phi`` (ENU) to land.
+
+        Sphere tracing on the distance-to-land field (steps of at least 0.75 m), then five
+        bisections between the last water point and the first land point (~3 cm)."""
         g = self.world.grid
         c, s = np.cos(phi), np.sin(phi)
         t = np.zeros_like(phi)
+        last = np.zeros_like(phi)  # last position known to be in water
         alive = np.ones(phi.shape, bool)
         h, w = g.water.shape
-        for _ in range(48):
-            x = px + t * c
-            y = py + t * s
-            col = ((x - g.x0) / g.res).astype(np.int64)
-            row = ((y - g.y0) / g.res).astype(np.int64)
+
+        def field(tt: np.ndarray) -> np.ndarray:
+            col = ((px + tt * c - g.x0) / g.res).astype(np.int64)
+            row = ((py + tt * s - g.y0) / g.res).astype(np.int64)
             inside = (row >= 0) & (row < h) & (col >= 0) & (col < w)
-            f = np.where(inside, self.dist_land[np.clip(row, 0, h - 1), np.clip(col, 0, w - 1)], -1)
-            hit = f < 0.75
+            return np.where(
+                inside, self.dist_land[np.clip(row, 0, h - 1), np.clip(col, 0, w - 1)], -1.0
+            )
+
+        for _ in range(48):
+            f = field(t)
+            hit = f <= 0.0
             alive &= ~hit & (t < self.cfg.max_range_m)
             if not alive.any():
                 break
-            t = np.where(alive, t + np.maximum(f, 0.75), t)
+            last = np.where(alive, t, last)
+            t = np.where(alive, t + np.maximum(f - 1.5 * g.res, 0.75), t)  # never past land
+        lo, hi = last, t
+        for _ in range(5):
+            mid = 0.5 * (lo + hi)
+            wet = field(mid) > 0.0
+            lo, hi = np.where(wet, mid, lo), np.where(wet, hi, mid)
+        t = np.where(alive, t, hi)
         d = np.where(alive | (t >= self.cfg.max_range_m), np.inf, t)
         return d, px + t * c, py + t * s
 
@@ -427,6 +443,7 @@ class StereoCamera:
         ox = int(self.rng.integers(0, W))
         n = self.noise[oy : oy + H, ox : ox + W]
         k = np.float32(cfg.disparity_sigma_px / (cfg.fx * cfg.baseline_m))
+        np.copyto(depth, np.float32(np.nan), where=~(depth <= cfg.max_depth_m))  # out of range
         depth += depth * depth * k * n
         bad = ~(depth <= cfg.max_depth_m)  # NaN too
         bad |= depth <= 0

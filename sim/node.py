@@ -4,7 +4,9 @@ Physics at ``physics_hz`` (50) simulator-Hz in scaled time (``ASV_TIME_SCALE``),
 advancing by the clock time elapsed (capped at ``max_step_s`` so a stall never makes the
 boat jump); ``sim/truth`` at 10 Hz and ``mission/origin`` (latched) at 1 Hz on the bus;
 the MAVLink autopilot, Ping360 and Ping1D emulators on their UDP ports (DESIGN "Device
-interfaces"). Without ``--scenario`` the bundled ``sim/scenarios/example.toml`` runs on
+interfaces"); the stereo camera (``sim/camera.py``) at ``camera_hz`` (5) simulator-Hz on
+``camera/left``, ``camera/right`` (JPEG) and ``camera/depth`` (float16 m). Without
+``--scenario`` the bundled ``sim/scenarios/example.toml`` runs on
 the example lake.
 """
 
@@ -15,10 +17,13 @@ import sys
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from common import clock
 from common.config import ConfigError, load
-from common.messages import MissionOrigin, SimTruth
+from common.messages import CameraImage, DepthImage, MissionOrigin, SimTruth
 from common.service import Service, ServiceConfig, run_service, service_argparser
+from sim.camera import CameraConfig, StereoCamera
 from sim.runner import SimParams, Simulation
 from sim.scenario import load_scenario
 from sim.world import build_world
@@ -32,7 +37,10 @@ class SimConfig(ServiceConfig):
     truth_hz: float = 10.0
     origin_hz: float = 1.0
     max_step_s: float = 0.2
+    camera_enabled: bool = True
+    camera_hz: float = 5.0
     sim: SimParams = field(default_factory=SimParams)
+    camera: CameraConfig = field(default_factory=CameraConfig)
 
 
 class SimNode(Service):
@@ -60,6 +68,10 @@ class SimNode(Service):
         self.timer(cfg.sim.physics_hz, self.physics, main=True)
         self.timer(cfg.truth_hz, self.publish_truth)
         self.timer(cfg.origin_hz, self.publish_origin)
+        self.camera: StereoCamera | None = None
+        if cfg.camera_enabled:
+            self.camera = StereoCamera(world, cfg.camera)
+            self.timer(cfg.camera_hz, self.publish_camera)
 
     def physics(self) -> None:
         now = clock.now()
@@ -81,6 +93,25 @@ class SimNode(Service):
             ),
         )
         self.counters["collisions"] = t.collisions
+
+    def publish_camera(self) -> None:
+        """Render the stereo frame at the boat's true pose: camera/left, right, depth."""
+        assert self.camera is not None
+        x, y, yaw = self.sim.pose()
+        f = self.camera.render(x, y, yaw)
+        c = self.camera.cfg
+        intr = dict(
+            width=c.width,
+            height=c.height,
+            fx=c.fx,
+            fy=c.fy,
+            cx=c.cx,
+            cy=c.cy,
+            baseline_m=c.baseline_m,
+        )
+        self.publish("camera/left", CameraImage(jpeg=self.camera.encode(f.left), **intr))
+        self.publish("camera/right", CameraImage(jpeg=self.camera.encode(f.right), **intr))
+        self.publish(DepthImage.TOPIC, DepthImage(depth=f.depth.astype(np.float16)))
 
     def publish_origin(self) -> None:
         o = self.sim.world.origin

@@ -1,0 +1,164 @@
+"""The simulated stereo camera (sim/camera.py): geometry, depth, stereo, mask, topics, CLI."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from helpers import wait_for
+
+from common.geo import Origin
+from common.messages import CameraImage, DepthImage
+from mission.graph import MissionGraph
+from sim.camera import CameraConfig, StereoCamera
+from sim.cli import main as sim_cli
+from sim.scenario import Scenario
+from sim.world import Grid, Rock, World
+
+CFG = CameraConfig()
+
+
+def wall_world(wall_x: float, rocks: list[Rock] | None = None, ripple: float = 0.4) -> World:
+    """Open water for x < wall_x, land beyond (a straight north-south shore), 1 m grid."""
+    n = 400
+    x0, y0 = -200.0, -200.0
+    xs = x0 + np.arange(n) + 0.5
+    water = np.broadcast_to(xs[None, :] < wall_x, (n, n)).copy()
+    depth = np.where(water, 5.0, 0.0).astype(np.float32)
+    sc = Scenario()
+    sc.camera.ripple = ripple
+    g = MissionGraph(n_nodes=1, start=0, targets=[], edges=[], stochastic_edges=[])
+    return World(
+        g, Origin(46.96, 9.01), Grid(x0, y0, 1.0, water, depth), {}, rocks or [], scenario=sc
+    )
+
+
+def test_intrinsics_follow_the_field_of_view() -> None:
+    assert CFG.fx == pytest.approx(320 / math.tan(math.radians(55)))
+    assert (CFG.width, CFG.height) == (640, 360) and CFG.baseline_m == 0.12
+
+
+def test_flat_water_depth_matches_height_and_ray_angle() -> None:
+    cam = StereoCamera(wall_world(150.0))  # the shore is far: all near water
+    f = cam.render(0.0, 0.0, 0.0)
+    rows = np.arange(CFG.height)[:, None] + np.zeros((1, CFG.width))
+    low = (rows > CFG.cy + 30) & f.water  # water closer than ~4 m: rippled, textured
+    ok = low & np.isfinite(f.depth)
+    assert ok.sum() > 0.3 * low.sum()
+    expected = CFG.fy * CFG.height_m / (rows[ok] - CFG.cy)
+    rel = np.abs(f.depth[ok] - expected) / expected
+    assert np.median(rel) < 0.02 and np.percentile(rel, 95) < 0.1
+    # Calm patches and the far water have no depth (a real stereo camera sees no texture).
+    water = f.water & (rows > CFG.cy + 2)
+    assert 0.1 < np.isnan(f.depth[water]).mean() < 0.95
+    assert np.isnan(f.depth[~f.water]).all()  # sky (no shore in range)
+
+
+@pytest.mark.parametrize("wall", [12.0, 25.0])
+def test_shore_row_and_depth_at_a_known_distance(wall: float) -> None:
+    cam = StereoCamera(wall_world(wall))
+    f = cam.render(0.0, 0.0, 0.0)
+    z = wall - CFG.forward_m  # forward depth of the wall from the left camera
+    col = int(round(CFG.cx))
+    r_expected = CFG.cy + CFG.fy * CFG.height_m / z
+    water_rows = np.flatnonzero(f.water[:, col])
+    assert abs(water_rows.min() - r_expected) <= 1.0  # the waterline row
+    # Off-axis columns see the wall at the same forward depth (a plane x = wall).
+    band = slice(int(r_expected) - 15, int(r_expected) - 3)  # above the waterline: shore
+    shore = f.depth[band, 100:540]
+    assert np.isfinite(shore).mean() > 0.95
+    assert np.nanmedian(shore) == pytest.approx(z, rel=0.03)
+    assert not f.water[band, 100:540].any()
+
+
+def test_stereo_pair_gives_the_baseline_disparity_on_textured_shore() -> None:
+    wall = 6.0
+    cam = StereoCamera(wall_world(wall))
+    f = cam.render(0.0, 0.0, 0.0)
+    gl = cv2.cvtColor(f.left, cv2.COLOR_BGR2GRAY)
+    gr = cv2.cvtColor(f.right, cv2.COLOR_BGR2GRAY)
+    sgbm = cv2.StereoSGBM_create(
+        minDisparity=0, numDisparities=32, blockSize=7, P1=8 * 49, P2=32 * 49, uniquenessRatio=5
+    )
+    disp = sgbm.compute(gl, gr).astype(np.float32) / 16.0
+    z = wall - CFG.forward_m
+    expected = CFG.fx * CFG.baseline_m / z
+    r_w = CFG.cy + CFG.fy * CFG.height_m / z
+    region = disp[int(CFG.cy) - 60 : int(r_w) - 5, 120:520]  # shore above the waterline
+    good = region[region > 0]
+    assert good.size > 0.5 * region.size
+    assert np.median(good) == pytest.approx(expected, rel=0.15)
+
+
+def test_water_mask_and_an_above_water_rock() -> None:
+    rock = Rock(10.0, 0.0, 0.5, 0.4)
+    cam = StereoCamera(wall_world(60.0, [rock]))
+    f = cam.render(0.0, 0.0, 0.0)
+    col = int(round(CFG.cx))
+    z = rock.x - rock.radius - CFG.forward_m
+    r_bot = CFG.cy + CFG.fy * CFG.height_m / z
+    r_top = CFG.cy - CFG.fy * (rock.top - CFG.height_m) / z
+    rows = slice(int(math.ceil(r_top)) + 1, int(r_bot) - 1)
+    assert not f.water[rows, col].any()  # the rock is not water
+    assert np.nanmedian(f.depth[rows, col]) == pytest.approx(z, rel=0.05)
+    assert f.water[int(r_bot) + 3 :, col].all()  # water in front of it
+    # A column beside the rock sees water down from the far shore's waterline.
+    side = col + 150
+    assert f.water[int(r_bot) :, side].all()
+
+
+def test_frame_time_is_reasonable_for_the_example_lake() -> None:
+    # Not a benchmark (bench/sim_camera.py is): only that a frame renders, twice, alike.
+    cam = StereoCamera(wall_world(40.0))
+    a = cam.render(0.0, 0.0, 0.3)
+    b = cam.render(0.0, 0.0, 0.3)
+    assert a.left.shape == (360, 640, 3) and a.left.dtype == np.uint8
+    assert np.array_equal(a.left, b.left) and np.array_equal(a.water, b.water)
+
+
+def test_node_publishes_camera_topics(memory_bus, monkeypatch) -> None:
+    from sim.node import SimConfig, SimNode
+    from sim.runner import DevicesConfig, SimParams
+
+    world = wall_world(30.0)
+    monkeypatch.setattr("sim.node.build_world", lambda sc, res_m: world)
+    got: dict[str, object] = {}
+    memory_bus.subscribe("camera/left", lambda m: got.setdefault("left", m))
+    memory_bus.subscribe("camera/right", lambda m: got.setdefault("right", m))
+    memory_bus.subscribe(DepthImage.TOPIC, lambda m: got.setdefault("depth", m))
+    node = SimNode(memory_bus, SimConfig(sim=SimParams(devices=DevicesConfig(enabled=False))))
+    node.start()
+    try:
+        assert wait_for(lambda: len(got) == 3, 10.0)
+    finally:
+        node.stop()
+    left: CameraImage = got["left"]
+    img = cv2.imdecode(np.frombuffer(left.jpeg, np.uint8), cv2.IMREAD_COLOR)
+    assert img.shape == (left.height, left.width, 3) == (360, 640, 3)
+    assert left.fx == pytest.approx(CFG.fx) and left.baseline_m == CFG.baseline_m
+    d = got["depth"].depth
+    assert d.shape == (360, 640) and d.dtype == np.float16
+    assert np.nanmax(d) <= CFG.max_depth_m + 0.1
+
+
+def test_render_cli_writes_frames(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "frames"
+    assert sim_cli(["render", "--n", "2", "-o", str(out)]) == 0
+    doc = json.loads((out / "frames.json").read_text())
+    assert len(doc["frames"]) == 2
+    for fr in doc["frames"]:
+        left = cv2.imread(str(out / f"left_{fr['id']}.png"))
+        mask = cv2.imread(str(out / f"mask_{fr['id']}.png"), cv2.IMREAD_GRAYSCALE)
+        depth = np.load(out / f"depth_{fr['id']}.npy")
+        assert left.shape == (360, 640, 3) and mask.shape == (360, 640)
+        assert set(np.unique(mask)) <= {0, 255} and 0.2 < (mask > 0).mean() < 0.9
+        assert depth.shape == (360, 640) and np.nanmax(depth) <= 35.1
+    bad = tmp_path / "bad.toml"
+    bad.write_text("nonsense = 1\n")
+    assert sim_cli(["render", "--scenario", str(bad), "-o", str(tmp_path / "x")]) == 2
+    assert not (tmp_path / "x").exists()
+    assert "nonsense" in capsys.readouterr().err
