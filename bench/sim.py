@@ -8,7 +8,9 @@ MANUAL and sends RC overrides at 10 Hz, a stock ``brping.Ping360`` pings continu
 (1 gradian steps, 600 samples, ~20 m), and a stock ``brping.Ping1D`` reads the distance
 at 10 Hz (device-time; 40 Hz wall at 4x). The simulator's CPU time (user + system,
 ``/proc/<pid>/stat``) over the window divided by the window's wall time is
-``cpu_fraction_at_4x`` (of one core; target < 0.3).
+``cpu_fraction_at_4x`` (of one core; target < 0.3), measured with the simulator's camera
+off (the issue's core simulator); a second run with the stereo camera rendering at 5 Hz
+simulator time (20 frames a second wall) gives ``cpu_fraction_at_4x_with_camera``.
 
 Other keys: ``window_s``, ``ping360_pings_per_s`` and ``ping1d_reads_per_s`` (wall),
 ``physics_loop_hz`` (the sim's physics timer in clock-Hz, from ``health/sim``: 50 means it
@@ -48,7 +50,8 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def main() -> int:
+def measure(camera: bool) -> dict:
+    """One run of the simulator process (camera on or off); the window's figures."""
     vehicle = "b" + uuid.uuid4().hex[:8]
     rport = free_port()
     router = f"tcp/127.0.0.1:{rport}"
@@ -58,6 +61,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="asv-bench-sim-") as tmp:
         cfg = Path(tmp) / "sim.toml"
         cfg.write_text(
+            f"camera_enabled = {'true' if camera else 'false'}\n"
             f'[sim.devices]\nmavlink_endpoint = "udpin:127.0.0.1:{ports["mav"]}"\n'
             f"ping360_port = {ports['p360']}\nping1d_port = {ports['p1d']}\n"
         )
@@ -87,7 +91,15 @@ def main() -> int:
                 stop_process(p, 10)
 
 
-def run_window(sim: subprocess.Popen, router: str, vehicle: str, ports: dict) -> int:
+def main() -> int:
+    core = measure(camera=False)
+    with_cam = measure(camera=True)
+    out = {**core, "cpu_fraction_at_4x_with_camera": with_cam["cpu_fraction_at_4x"]}
+    print(json.dumps(out))
+    return 0
+
+
+def run_window(sim: subprocess.Popen, router: str, vehicle: str, ports: dict) -> dict:
     health: list[Health] = []
     bus = Bus(BusConfig(mode="client", connect=[router], vehicle=vehicle))
     bus.subscribe("health/sim", health.append)
@@ -103,8 +115,7 @@ def run_window(sim: subprocess.Popen, router: str, vehicle: str, ports: dict) ->
         sonar.connect_udp("127.0.0.1", ports["p360"])
         echo.connect_udp("127.0.0.1", ports["p1d"])
     if not (sonar.initialize() and echo.initialize()):
-        print("sonar emulators did not initialise", file=sys.stderr)
-        return 1
+        raise RuntimeError("sonar emulators did not initialise")
     pings = reads = 0
     angle = 0
     t0, c0 = time.monotonic(), cpu_seconds(sim.pid)
@@ -134,8 +145,7 @@ def run_window(sim: subprocess.Popen, router: str, vehicle: str, ports: dict) ->
         "ping1d_reads_per_s": round(reads / wall, 1),
         "physics_loop_hz": round(sum(loop_hz) / len(loop_hz), 1) if loop_hz else None,
     }
-    print(json.dumps(out))
-    return 0
+    return out
 
 
 if __name__ == "__main__":

@@ -126,7 +126,7 @@ class Textures:
         # 1-D profiles along the shore: reed height and tree height (metres).
         prof = _noise(rng, (TEX_W,), 30.0)
         prof2 = _noise(rng, (TEX_W,), 6.0)
-        self.reed_h = np.clip(0.9 + 0.35 * prof2 + 0.2 * prof, 0.3, 1.8).astype(np.float32)
+        self.reed_h = np.clip(1.3 + 0.45 * prof2 + 0.3 * prof, 0.3, 2.6).astype(np.float32)
         gaps = _noise(rng, (TEX_W,), 60.0)
         tree = cam.tree_height_m * (1.0 + 0.35 * prof + 0.12 * _noise(rng, (TEX_W,), 3.0))
         # Clearings (grass only) fade in over a few metres rather than as a cliff.
@@ -148,9 +148,9 @@ class Textures:
         streak = _noise(rng, (TEX_H, TEX_W), (8.0, 0.6))  # reed stems: vertical
         species = _noise(rng, (1, TEX_W), (1.0, 80.0))  # hue drifts along the shore
         # Trees (BGR): greens from olive to blue-green, sunlit crowns and deep shade.
-        g = 0.40 + 0.10 * species + 0.07 * leaf + 0.10 * clump
+        g = 0.36 + 0.08 * species + 0.07 * leaf + 0.10 * clump
         species = np.broadcast_to(species, g.shape)
-        tree = np.stack([0.20 + 0.05 * species - 0.03 * clump, g, 0.26 + 0.06 * species], -1)
+        tree = np.stack([0.17 + 0.05 * species - 0.03 * clump, g, 0.27 + 0.07 * species], -1)
         tree *= np.clip(0.62 + 0.22 * leaf + 0.22 * clump, 0.2, 1.1)[..., None]
         # Reeds / bank: straw-olive stems, darker towards the water.
         reed = np.stack([0.30 + 0.04 * streak, 0.48 + 0.07 * streak, 0.50 + 0.08 * streak], -1)
@@ -205,7 +205,7 @@ class StereoCamera:
         # Fresnel-like weight of the reflection (Schlick, then softened: wavy water).
         depress = np.arctan2(np.maximum(dr, 1e-3), c.fy)
         schlick = 0.02 + 0.98 * (1 - np.sin(depress)) ** 5
-        self.fresnel = (0.3 + 0.65 * schlick).astype(np.float32)
+        self.fresnel = (0.45 + 0.53 * schlick).astype(np.float32)
         self.z_plane = np.where(dr > 0.5, c.fy * c.height_m / np.maximum(dr, 0.5), 1e6).astype(
             np.float32
         )  # (H, 1) forward depth of the water plane per row, m
@@ -374,6 +374,7 @@ class StereoCamera:
             cv2.INTER_LINEAR,
             borderMode=cv2.BORDER_REPLICATE,
         )
+        refl = cv2.convertScaleAbs(refl, alpha=0.8)  # water absorbs: reflections darker
         wgt = self.fresnel[sub] + np.float32(0.08 * look.ripple) * rip
         np.clip(wgt, 0, 1, out=wgt)
         shade = cv2.convertScaleAbs(rip, alpha=10.0 * look.ripple, beta=0)  # 0..~25
@@ -494,10 +495,10 @@ def poses_along_edges(world: World, n: int, seed: int = 0) -> list[tuple[float, 
 
 
 def poses_near_shore(
-    world: World, n: int, seed: int = 0, dist_m: tuple[float, float] = (15.0, 120.0)
+    world: World, n: int, seed: int = 0, dist_m: tuple[float, float] = (8.0, 60.0)
 ) -> list[tuple[float, float, float]]:
-    """``n`` poses ``dist_m`` from the shore, facing it within +-70 deg (where the boat
-    works when it samples near the bank, and what a training set needs most)."""
+    """``n`` poses ``dist_m`` from the shore, facing it within +-50 deg (where the boat
+    works when it samples near the bank, and what the real training frames show)."""
     rng = np.random.default_rng(seed)
     gr = world.grid
     dist = ndimage.distance_transform_edt(gr.water) * gr.res
@@ -510,7 +511,7 @@ def poses_near_shore(
         if world.solid(x, y, 0.3):
             continue
         to_shore = math.atan2(-gy[r, c], -gx[r, c])
-        yaw = math.remainder(to_shore + rng.uniform(-1.2, 1.2), 2 * math.pi)
+        yaw = math.remainder(to_shore + rng.uniform(-0.9, 0.9), 2 * math.pi)
         out.append((float(x), float(y), float(yaw)))
     return out
 
@@ -524,8 +525,8 @@ def render_dataset(
 
     world = build_world(scenario or load_scenario())
     cam = StereoCamera(world)
-    half = n // 2
-    poses = poses_near_shore(world, n - half, seed) + poses_along_edges(world, half, seed)
+    far = n // 4  # three quarters near the shore, like the real frames
+    poses = poses_near_shore(world, n - far, seed) + poses_along_edges(world, far, seed)
     for x, y, yaw in poses:
         f = cam.render(x, y, yaw)
         yield f.left, f.water
