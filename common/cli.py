@@ -33,7 +33,11 @@ SERVICES = (
     "webui",
 )
 STACKS = Path(__file__).with_name("stacks")
-TOOLS = {"mission": "mission.cli", "sim": "sim.cli"}  # `asv mission ...` → mission.cli.main
+TOOLS = {
+    "mission": "mission.cli",
+    "sim": "sim.cli",
+    "controller": "services.controller.cli",
+}  # `asv mission ...` → mission.cli.main
 
 
 def entry_point(name: str) -> Callable[[list[str]], int] | None:

@@ -1,0 +1,1 @@
+"""The controller service: MPC path tracking (OSQP), thrust mapping, evasive manoeuvre."""

@@ -1,0 +1,177 @@
+"""(v, omega) → (left, right) thrust commands: a linear model with gains (pure).
+
+Model (normalised thruster commands in [-1, 1])::
+
+    common = k_v v + bias          differential = k_omega omega
+    left   = common - differential  right = common + differential
+
+More thrust on the RIGHT thruster turns the boat counter-clockwise (positive omega,
+ENU yaw; the right thruster sits at body y = -d/2, so ``N = (d/2)(F_R - F_L)``).
+
+Saturation keeps the turn: the differential is clipped to [-1, 1] first, then the common
+part to ``±(1 - |differential|)``, so a sharp turn at speed slows the boat rather than
+losing the turn. An optional feed-forward dead-band compensation maps a nonzero command
+``c`` to ``sign(c) (deadband + (1 - deadband) |c|)`` (thrusters that do nothing below
+``deadband``).
+
+Default gains, derived from ``sim/boat.py`` (BoatConfig defaults: 2 thrusters of
+``F_max`` = 20 N forward (linear command → force), ``X_u`` = 8 N s/m, ``X_uu`` =
+21.1 N s^2/m^2, separation ``d`` = 0.74 m, ``N_r`` = 8 N m s, ``N_rr`` = 18 N m s^2):
+
+* surge: steady speed v needs ``2 F_max c = X_u v + X_uu v^2``. Linearised as the secant
+  through 0 and the cruise speed ``v0`` = 0.8 m/s (exact at rest and at cruise, no bias
+  that would push the boat astern at zero speed)::
+
+      k_v = (X_u + X_uu v0) / (2 F_max) = (8 + 21.1 * 0.8) / 40 = 0.622 per m/s
+
+  (v_max = 1.2 m/s then asks c = 0.75 and gets ~1.03 m/s; the MPC re-plans from the
+  measured pose every cycle, so a speed error only slows progress along the path);
+* yaw: steady turn rate omega needs ``(d/2)(F_R - F_L) = N_r omega + N_rr omega^2`` with
+  ``F_R - F_L = 2 F_max k_omega omega``, i.e. ``d F_max k_omega = N_r + N_rr omega0``
+  (secant at ``omega0`` = 0.4 rad/s)::
+
+      k_omega = (8 + 18 * 0.4) / (0.74 * 20) = 1.027 per rad/s
+
+* bias 0, deadband 0 (the simulated thrusters have none).
+
+Yaw-rate feedback: the MPC's model is kinematic (the commanded omega happens at once),
+but the boat's yaw responds with a time constant ``m33 / (N_r + ...)`` of ~1.5 s, so
+feed-forward alone lags on every curve (0.3 m RMS cross-track on the simulated boat on
+an R = 8 m circle). Given the measured yaw rate (``nav/odom`` omega), the commanded
+rate is boosted by ``k_omega_fb (omega - omega_meas)`` (default 1): 0.06 m RMS
+(``bench/controller.py``). It vanishes in a steady turn, so it does not affect the fit.
+
+``fit_gains`` fits (k_v, k_omega, bias) by least squares from steady-state samples
+(left, right, v, omega); ``save_gains`` / ``load_gains`` keep them in a small TOML file.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from common.config import load
+from common.fileio import atomic_write_text
+
+# sim/boat.py BoatConfig defaults (the derivation above; copied, no import of sim/).
+_F_MAX, _X_U, _X_UU, _SEP, _N_R, _N_RR = 20.0, 8.0, 21.1, 0.74, 8.0, 18.0
+_V0, _W0 = 0.8, 0.4
+DEFAULT_K_V = (_X_U + _X_UU * _V0) / (2.0 * _F_MAX)
+DEFAULT_K_OMEGA = (_N_R + _N_RR * _W0) / (_SEP * _F_MAX)
+
+
+@dataclass(frozen=True)
+class ThrustGains:
+    """Gains of the linear thrust model (module doc); loadable from TOML."""
+
+    k_v: float = round(DEFAULT_K_V, 4)
+    """Common thrust per m/s."""
+    k_omega: float = round(DEFAULT_K_OMEGA, 4)
+    """Differential thrust (right - left) / 2 per rad/s."""
+    bias: float = 0.0
+    """Common thrust at zero speed."""
+    deadband: float = 0.0
+    """Feed-forward dead-band compensation in [0, 1)."""
+    k_omega_fb: float = 1.0
+    """Yaw-rate feedback: omega is replaced by omega + k_omega_fb (omega - omega_meas)
+    when the measured rate is given (0 = pure feed-forward)."""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            if not math.isfinite(getattr(self, f.name)):
+                raise ValueError(f"{f.name} must be finite")
+        if self.k_v <= 0 or self.k_omega <= 0:
+            raise ValueError("k_v and k_omega must be > 0")
+        if self.k_omega_fb < 0:
+            raise ValueError("k_omega_fb must be >= 0")
+        if not 0.0 <= self.deadband < 1.0:
+            raise ValueError("deadband must be in [0, 1)")
+
+
+def _deadband(c: float, db: float) -> float:
+    if db <= 0.0 or c == 0.0:
+        return c
+    return math.copysign(db + (1.0 - db) * abs(c), c)
+
+
+def _undeadband(c: float, db: float) -> float:
+    if db <= 0.0 or abs(c) <= db:
+        return c if db <= 0.0 else 0.0
+    return math.copysign((abs(c) - db) / (1.0 - db), c)
+
+
+def thrust_from_cmd(
+    v: float, omega: float, gains: ThrustGains | None = None, omega_meas: float | None = None
+) -> tuple[float, float]:
+    """(left, right) in [-1, 1] for forward speed ``v`` (m/s) and turn rate ``omega``
+    (rad/s); with ``omega_meas`` (the measured yaw rate) plus the yaw-rate feedback."""
+    g = gains if gains is not None else ThrustGains()
+    if omega_meas is not None and g.k_omega_fb > 0:
+        omega = omega + g.k_omega_fb * (omega - omega_meas)
+    diff = min(1.0, max(-1.0, g.k_omega * omega))
+    room = 1.0 - abs(diff)
+    common = min(room, max(-room, g.k_v * v + g.bias))
+    left = _deadband(common - diff, g.deadband)
+    right = _deadband(common + diff, g.deadband)
+    return min(1.0, max(-1.0, left)), min(1.0, max(-1.0, right))
+
+
+def cmd_from_thrust(
+    left: float, right: float, gains: ThrustGains | None = None
+) -> tuple[float, float]:
+    """The model's inverse: (v, omega) that :func:`thrust_from_cmd` maps to (left, right)
+    (exact when no saturation occurred and no yaw-rate feedback was applied)."""
+    g = gains if gains is not None else ThrustGains()
+    lc, rc = _undeadband(left, g.deadband), _undeadband(right, g.deadband)
+    common, diff = 0.5 * (lc + rc), 0.5 * (rc - lc)
+    return (common - g.bias) / g.k_v, diff / g.k_omega
+
+
+def fit_gains(samples: ArrayLike, deadband: float = 0.0, k_omega_fb: float = 1.0) -> ThrustGains:
+    """Least-squares gains from steady-state samples: rows (left, right, v, omega).
+
+    Solves ``left = k_v v - k_omega omega + b`` and ``right = k_v v + k_omega omega + b``
+    jointly for (k_v, k_omega, b). With ``deadband`` > 0 the commands are first mapped
+    back through the dead-band compensation. Needs samples that vary both v and omega.
+    (The yaw-rate feedback is zero in a steady state, so it does not enter the fit;
+    ``k_omega_fb`` is copied into the result.)
+    """
+    s = np.asarray(samples, float)
+    if s.ndim != 2 or s.shape[1] != 4 or len(s) < 2:
+        raise ValueError("samples must be n x 4 (left, right, v, omega), n >= 2")
+    if not np.isfinite(s).all():
+        raise ValueError("samples must be finite")
+    left = np.array([_undeadband(c, deadband) for c in s[:, 0]])
+    right = np.array([_undeadband(c, deadband) for c in s[:, 1]])
+    v, w = s[:, 2], s[:, 3]
+    one = np.ones_like(v)
+    M = np.vstack((np.column_stack((v, -w, one)), np.column_stack((v, w, one))))
+    b = np.concatenate((left, right))
+    if np.linalg.matrix_rank(M) < 3:
+        raise ValueError("samples do not determine the gains (vary both v and omega)")
+    (k_v, k_w, bias), *_ = np.linalg.lstsq(M, b, rcond=None)
+    return ThrustGains(
+        k_v=float(k_v),
+        k_omega=float(k_w),
+        bias=float(bias),
+        deadband=deadband,
+        k_omega_fb=k_omega_fb,
+    )
+
+
+def load_gains(path: str | Path) -> ThrustGains:
+    """Gains from a TOML file (keys k_v, k_omega, bias, deadband; missing keys default);
+    ``common.config.ConfigError`` on unknown keys, wrong types or invalid values."""
+    return load(ThrustGains, path)
+
+
+def save_gains(path: str | Path, gains: ThrustGains, comment: str = "") -> Path:
+    """Write ``gains`` to a TOML file atomically (temp file, fsync, rename)."""
+    lines = ["# asv-nav controller thrust gains (services/controller/thrust_model.py)"]
+    lines += [f"# {c}" for c in comment.splitlines() if c.strip()]
+    lines += [f"{f.name} = {float(getattr(gains, f.name))!r}" for f in fields(gains)]
+    return atomic_write_text(path, "\n".join(lines) + "\n")

@@ -1,0 +1,221 @@
+"""The controller node on a memory bus, with the test driving time through ``step(t)``."""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Callable, Iterator
+
+import numpy as np
+import pytest
+
+from common.bus import Bus
+from common.messages import ControlCmd, GlobalPath, LocalPath, Odom, Reply, Thrust
+from services.controller.node import ControllerConfig, ControllerNode, main
+
+
+def wait_for(cond: Callable[[], bool], timeout: float = 3.0) -> None:
+    t_end = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > t_end:
+            raise AssertionError("timed out waiting")
+        time.sleep(0.002)
+
+
+class Rig:
+    """A node plus a recorder of its outputs; publishes inputs and waits for delivery."""
+
+    def __init__(self, bus: Bus, cfg: ControllerConfig | None = None) -> None:
+        self.bus = bus
+        self.node = ControllerNode(bus, cfg or ControllerConfig())
+        self.thrust: list[Thrust] = []
+        self.cmd: list[ControlCmd] = []
+        self._subs = [
+            bus.subscribe("control/thrust", self.thrust.append),
+            bus.subscribe("control/cmd", self.cmd.append),
+        ]
+
+    def odom(self, t: float, x=0.0, y=0.0, yaw=0.0, v=0.0) -> None:
+        msg = Odom(lat=0, lon=0, x=x, y=y, yaw=yaw, v=v, omega=0, fix_ok=True, hdop=1, stamp=t)
+        self.bus.publish("nav/odom", msg)
+        wait_for(lambda: self.node._odom is not None and self.node._odom.stamp == t)
+
+    def path(self, t: float, points, feasible: bool = True) -> None:
+        n = self.node._path_version
+        pts = np.asarray(points, float).reshape(-1, 2)
+        msg = LocalPath(points=pts, feasible=feasible, cost=1.0 if feasible else math.inf, stamp=t)
+        self.bus.publish("planner/local_path", msg)
+        wait_for(lambda: self.node._path_version == n + 1)
+
+    def step(self, t: float) -> Thrust:
+        n = len(self.thrust)
+        self.node.step(t)
+        wait_for(lambda: len(self.thrust) == n + 1 and len(self.cmd) >= n + 1)
+        return self.thrust[-1]
+
+    def close(self) -> None:
+        for s in self._subs:
+            s.close()
+        self.node.stop()
+
+
+@pytest.fixture
+def rig(memory_bus: Bus) -> Iterator[Rig]:
+    r = Rig(memory_bus)
+    yield r
+    r.close()
+
+
+EAST = [[0.0, 0.0], [50.0, 0.0]]
+
+
+def test_fresh_inputs_give_thrust_then_stale_path_stops(rig: Rig) -> None:
+    t0 = 1000.0
+    rig.path(t0, EAST)
+    rig.odom(t0)
+    for k in range(1, 6):
+        th = rig.step(t0 + 0.1 * k)
+    assert th.left > 0 and th.right > 0
+    assert rig.cmd[-1].v > 0
+    assert rig.node.status == "ok"
+    # Odometry keeps coming; the path is last stamped t0. At t0 + 1.0 it is still fresh,
+    # at the very next step (t0 + 1.1, within 0.2 s of going stale) it is not.
+    rig.odom(t0 + 1.0)
+    assert rig.step(t0 + 1.0).left > 0
+    rig.odom(t0 + 1.1)
+    th = rig.step(t0 + 1.1)
+    assert (th.left, th.right) == (0.0, 0.0)
+    assert (rig.cmd[-1].v, rig.cmd[-1].omega) == (0.0, 0.0)
+    assert rig.node.status == "degraded" and "local path stale" in rig.node.message
+    # A fresh path restores tracking.
+    rig.path(t0 + 1.15, EAST)
+    assert rig.step(t0 + 1.2).left > 0
+
+
+def test_stale_odometry_stops(rig: Rig) -> None:
+    t0 = 50.0
+    rig.odom(t0)
+    rig.path(t0, EAST)
+    assert rig.step(t0 + 0.1).left > 0
+    rig.path(t0 + 0.9, EAST)
+    assert rig.step(t0 + 1.0).left > 0
+    th = rig.step(t0 + 1.1)
+    assert (th.left, th.right) == (0.0, 0.0)
+    assert "odometry stale" in rig.node.message
+
+
+def test_missing_infeasible_or_empty_path_stops(rig: Rig) -> None:
+    t0 = 10.0
+    th = rig.step(t0)
+    assert (th.left, th.right) == (0.0, 0.0) and rig.node.message == "no odometry"
+    rig.odom(t0)
+    assert rig.step(t0).left == 0.0 and rig.node.message == "no local path"
+    rig.path(t0, EAST, feasible=False)
+    assert rig.step(t0).left == 0.0 and rig.node.message == "local path infeasible"
+    rig.path(t0, [[1.0, 1.0]])
+    assert rig.step(t0).left == 0.0 and rig.node.message == "local path empty"
+
+
+def test_speed_hint_and_turn_direction(rig: Rig) -> None:
+    t0 = 5.0
+    rig.bus.publish(
+        "executor/global_path",
+        GlobalPath(
+            action_id="a", points=np.array(EAST), speed_hint=0.4, goal_tolerance_m=1, edge_id=-1
+        ),
+    )
+    wait_for(lambda: rig.node._speed_hint == 0.4)
+    # Path to the north-east of a boat heading east: turn left (CCW) → right > left.
+    north = [[0.0, 0.0], [0.0, 30.0]]
+    for k in range(1, 30):
+        if k % 5 == 1:
+            rig.path(t0 + 0.1 * k, north)
+        rig.odom(t0 + 0.1 * k, x=0.0, y=0.0, yaw=0.0)
+        th = rig.step(t0 + 0.1 * k)
+    assert th.right > th.left
+    assert rig.cmd[-1].omega > 0
+    assert max(c.v for c in rig.cmd) <= 0.4 + 1e-6
+
+
+def test_stuck_backs_off_and_asks_for_replan(memory_bus: Bus) -> None:
+    called = threading.Event()
+    reasons: list[str] = []
+
+    def replan(req) -> Reply:
+        reasons.append(req.reason)
+        called.set()
+        return Reply(ok=True)
+
+    memory_bus.serve("planner/replan", replan)
+    rig = Rig(memory_bus)
+    try:
+        t, k = 0.0, 0
+        rig.path(t, EAST)
+        modes = []
+        while not called.is_set() and k < 200:  # the boat is stuck at the origin
+            k += 1
+            t = 0.1 * k
+            if k % 5 == 0:
+                rig.path(t, EAST)
+            rig.odom(t, v=0.0)
+            rig.step(t)
+            modes.append(rig.node.evasive.mode)
+            if modes[-1] == "REPLAN":
+                break
+        assert "BACKING" in modes
+        first_back = modes.index("BACKING")
+        assert 3.0 <= 0.1 * first_back + 0.1 <= 4.5  # stuck_s after the command went > 0.2
+        backing = rig.cmd[first_back : first_back + 10]
+        assert all(c.v == pytest.approx(-0.3) and c.omega == 0.0 for c in backing)
+        assert rig.thrust[first_back].left < 0 and rig.thrust[first_back].right < 0
+        assert called.wait(3.0)
+        assert reasons == ["stuck"]
+        rig.node.replan_thread.join(3.0)
+        assert rig.node.replan_replies == [(True, None)]
+        assert rig.node.counters["replan_requests"] == 1
+        # While waiting for the new path: stopped; a new path → tracking again.
+        rig.odom(t + 0.1)
+        assert rig.step(t + 0.1).left == 0.0
+        rig.path(t + 0.15, EAST)
+        rig.odom(t + 0.2)
+        rig.step(t + 0.2)
+        assert rig.node.evasive.mode == "TRACKING"
+        assert rig.cmd[-1].v >= 0.0
+    finally:
+        rig.close()
+
+
+def test_timer_runs_step_with_clock_now(memory_bus: Bus) -> None:
+    from common import clock
+
+    rig = Rig(memory_bus)
+    try:
+        now = clock.now()
+        rig.path(now, EAST)
+        rig.odom(now)
+        rig.node.start()
+        wait_for(lambda: len(rig.thrust) >= 2)
+        assert rig.thrust[-1].left > 0
+        assert rig.node.health().loop_hz >= 0
+    finally:
+        rig.close()
+
+
+def test_gains_file(memory_bus: Bus, tmp_path) -> None:
+    from services.controller.thrust_model import ThrustGains, save_gains
+
+    p = save_gains(tmp_path / "g.toml", ThrustGains(k_v=0.5, k_omega=0.9))
+    node = ControllerNode(memory_bus, ControllerConfig(gains_file=str(p)))
+    assert node.gains == ThrustGains(k_v=0.5, k_omega=0.9)
+    node.stop()
+    missing = ControllerNode(memory_bus, ControllerConfig(gains_file=str(tmp_path / "no.toml")))
+    assert missing.gains == ThrustGains()
+    missing.stop()
+
+
+def test_main_refuses_bad_config(tmp_path, capsys) -> None:
+    bad = tmp_path / "c.toml"
+    bad.write_text("[mpc]\nK_typo = 3\n")
+    assert main(["--config", str(bad)]) == 2
+    assert "K_typo" in capsys.readouterr().err
