@@ -26,7 +26,7 @@ import numpy as np
 
 from common import clock
 from common.bus import Bus, BusConfig, BusError
-from common.messages import Odom, Thrust, VehicleCommand
+from common.messages import Odom, Thrust, VehicleCommand, VehicleStatus
 from services.controller.thrust_model import fit_gains, save_gains
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "heron-sim.gains.toml"
@@ -51,10 +51,16 @@ class CalibrationError(RuntimeError):
     """The boat did not answer or could not be armed."""
 
 
-def _command(bus: Bus, **kw: object) -> None:
-    r = bus.query(VehicleCommand.TOPIC, VehicleCommand(**kw), timeout=5.0)
-    if not r.ok:
-        raise CalibrationError(f"vehicle/command {kw}: {r.error}")
+def _command(bus: Bus, tries: int = 5, **kw: object) -> None:
+    """A vehicle/command, retried while the bridge is (re)connecting."""
+    error = ""
+    for _ in range(tries):
+        r = bus.query(VehicleCommand.TOPIC, VehicleCommand(**kw), timeout=5.0)
+        if r.ok:
+            return
+        error = r.error or "refused"
+        clock.sleep(1.0)
+    raise CalibrationError(f"vehicle/command {kw}: {error}")
 
 
 def run_schedule(
@@ -73,10 +79,16 @@ def run_schedule(
             odom.append(m)
 
     bus.subscribe(Odom.TOPIC, on_odom)
+    bus.subscribe(VehicleStatus.TOPIC, lambda m: None)
     t_end = clock.monotonic() + 60.0
-    while not odom:
+    while True:
+        st = bus.latest(VehicleStatus.TOPIC)
+        if odom and st is not None and st.link_ok:
+            break
         if clock.monotonic() > t_end:
-            raise CalibrationError("no nav/odom within 60 s: is the vehicle bridge running?")
+            raise CalibrationError(
+                "no nav/odom and autopilot link within 60 s: is the vehicle bridge running?"
+            )
         clock.sleep(0.2)
     _command(bus, op="arm")
     _command(bus, op="mode", mode="MANUAL")

@@ -131,11 +131,15 @@ def cmd_from_thrust(
     return (common - g.bias) / g.k_v, diff / g.k_omega
 
 
-def fit_gains(samples: ArrayLike, deadband: float = 0.0, k_omega_fb: float = 1.0) -> ThrustGains:
+def fit_gains(
+    samples: ArrayLike, deadband: float = 0.0, k_omega_fb: float = 1.0, with_bias: bool = False
+) -> ThrustGains:
     """Least-squares gains from steady-state samples: rows (left, right, v, omega).
 
     Solves ``left = k_v v - k_omega omega + b`` and ``right = k_v v + k_omega omega + b``
-    jointly for (k_v, k_omega, b). With ``deadband`` > 0 the commands are first mapped
+    jointly for (k_v, k_omega, b). By default ``b`` is held at 0 (a secant fit through
+    the origin): the boat's drag grows faster than linearly with speed, so a free bias
+    comes out negative and "stop" (v = 0) would then drive the boat astern. With ``deadband`` > 0 the commands are first mapped
     back through the dead-band compensation. Needs samples that vary both v and omega.
     (The yaw-rate feedback is zero in a steady state, so it does not enter the fit;
     ``k_omega_fb`` is copied into the result.)
@@ -150,10 +154,14 @@ def fit_gains(samples: ArrayLike, deadband: float = 0.0, k_omega_fb: float = 1.0
     v, w = s[:, 2], s[:, 3]
     one = np.ones_like(v)
     M = np.vstack((np.column_stack((v, -w, one)), np.column_stack((v, w, one))))
+    if not with_bias:
+        M = M[:, :2]
     b = np.concatenate((left, right))
-    if np.linalg.matrix_rank(M) < 3:
+    if np.linalg.matrix_rank(M) < M.shape[1]:
         raise ValueError("samples do not determine the gains (vary both v and omega)")
-    (k_v, k_w, bias), *_ = np.linalg.lstsq(M, b, rcond=None)
+    sol, *_ = np.linalg.lstsq(M, b, rcond=None)
+    k_v, k_w = sol[0], sol[1]
+    bias = sol[2] if with_bias else 0.0
     return ThrustGains(
         k_v=float(k_v),
         k_omega=float(k_w),

@@ -63,14 +63,28 @@ def test_fit_recovers_known_gains() -> None:
     for v, w in rng.uniform([0.0, -0.3], [0.6, 0.3], size=(50, 2)):  # unsaturated
         left, right = thrust_from_cmd(v, w, true)
         rows.append((left, right, v, w))
-    g = fit_gains(rows)
+    g = fit_gains(rows, with_bias=True)
     assert g.k_v == pytest.approx(0.65, abs=1e-9)
     assert g.k_omega == pytest.approx(1.1, abs=1e-9)
     assert g.bias == pytest.approx(0.03, abs=1e-9)
     # With measurement noise it is still close.
     noisy = np.array(rows) + np.column_stack((np.zeros((50, 2)), rng.normal(0, 0.01, (50, 2))))
-    g2 = fit_gains(noisy)
+    g2 = fit_gains(noisy, with_bias=True)
     assert g2.k_v == pytest.approx(0.65, rel=0.05) and g2.k_omega == pytest.approx(1.1, rel=0.05)
+
+
+def test_default_fit_is_through_the_origin() -> None:
+    # Quadratic drag: thrust grows faster than speed. A free bias would come out negative
+    # (astern at "stop"); the default secant fit keeps zero command at zero thrust.
+    rows = []
+    for v in (0.3, 0.6, 0.9, 1.1):
+        t = 0.5 * v + 0.4 * v * v
+        for w in (-0.2, 0.0, 0.2):
+            rows.append((t - 0.9 * w, t + 0.9 * w, v, w))
+    free = fit_gains(rows, with_bias=True)
+    assert free.bias < -0.05
+    g = fit_gains(rows)
+    assert g.bias == 0.0 and g.k_v > 0 and g.k_omega == pytest.approx(0.9, abs=1e-9)
 
 
 def test_fit_with_deadband_and_degenerate() -> None:
