@@ -414,15 +414,20 @@ class Boat:
         x, y = old.x + lo * dx, old.y + lo * dy
         rx, ry = (1.0 - lo) * dx, (1.0 - lo) * dy
         into = rx * nx + ry * ny
+        slid = False
         if into < 0:
             tx, ty = rx - into * nx, ry - into * ny
             if not self._solid(world, x + tx, y + ty, yaw).any():
                 x, y = x + tx, y + ty
-        # Velocity: remove the component into the obstacle.
+                slid = True
+        # Velocity: remove the component into the obstacle; a boat that could not slide
+        # either is pinned (friction holds it): no velocity at all, as its GPS would say.
         c, sn = math.cos(new.yaw), math.sin(new.yaw)
         vx, vy = new.u * c - new.v * sn, new.u * sn + new.v * c
         vn = vx * nx + vy * ny
         if vn < 0:
             vx, vy = vx - vn * nx, vy - vn * ny
+        if not slid:
+            vx = vy = 0.0
         c, sn = math.cos(yaw), math.sin(yaw)
         return replace(new, x=x, y=y, yaw=yaw, u=c * vx + sn * vy, v=-sn * vx + c * vy, r=r)

@@ -198,11 +198,18 @@ class ControllerNode(Service):
             self.count("qp_failed")
             self._stop(now, f"QP failed: {res.status}")
             return
-        self._command(now, res.v, res.omega, omega_meas=odom.omega)
+        self._command(now, res.v, res.omega, omega_meas=odom.omega, v_meas=odom.v)
         self.set_status("ok", "at goal" if ref.at_end and abs(res.v) < 0.02 else "tracking")
 
-    def _command(self, now: float, v: float, omega: float, omega_meas: float | None = None) -> None:
-        left, right = thrust_from_cmd(v, omega, self.gains, omega_meas)
+    def _command(
+        self,
+        now: float,
+        v: float,
+        omega: float,
+        omega_meas: float | None = None,
+        v_meas: float | None = None,
+    ) -> None:
+        left, right = thrust_from_cmd(v, omega, self.gains, omega_meas, v_meas)
         self.publish("control/cmd", ControlCmd(v=float(v), omega=float(omega), stamp=now))
         self.publish("control/thrust", Thrust(left=left, right=right, stamp=now))
         self.last_cmd = (float(v), float(omega))

@@ -77,6 +77,7 @@ class ThrustGains:
     deadband: float = 0.0
     """Feed-forward dead-band compensation in [0, 1)."""
     k_omega_fb: float = 1.0
+    k_v_fb: float = 1.0
     """Yaw-rate feedback: omega is replaced by omega + k_omega_fb (omega - omega_meas)
     when the measured rate is given (0 = pure feed-forward)."""
 
@@ -88,6 +89,8 @@ class ThrustGains:
             raise ValueError("k_v and k_omega must be > 0")
         if self.k_omega_fb < 0:
             raise ValueError("k_omega_fb must be >= 0")
+        if self.k_v_fb < 0:
+            raise ValueError("k_v_fb must be >= 0")
         if not 0.0 <= self.deadband < 1.0:
             raise ValueError("deadband must be in [0, 1)")
 
@@ -105,13 +108,21 @@ def _undeadband(c: float, db: float) -> float:
 
 
 def thrust_from_cmd(
-    v: float, omega: float, gains: ThrustGains | None = None, omega_meas: float | None = None
+    v: float,
+    omega: float,
+    gains: ThrustGains | None = None,
+    omega_meas: float | None = None,
+    v_meas: float | None = None,
 ) -> tuple[float, float]:
     """(left, right) in [-1, 1] for forward speed ``v`` (m/s) and turn rate ``omega``
-    (rad/s); with ``omega_meas`` (the measured yaw rate) plus the yaw-rate feedback."""
+    (rad/s); with ``omega_meas`` / ``v_meas`` (measured yaw rate / speed) plus the
+    yaw-rate and speed feedback (``k_omega_fb``, ``k_v_fb``: the command is boosted by its
+    shortfall, so a headwind or weed gets more thrust; zero in a steady state)."""
     g = gains if gains is not None else ThrustGains()
     if omega_meas is not None and g.k_omega_fb > 0:
         omega = omega + g.k_omega_fb * (omega - omega_meas)
+    if v_meas is not None and g.k_v_fb > 0:
+        v = v + g.k_v_fb * (v - v_meas)
     diff = min(1.0, max(-1.0, g.k_omega * omega))
     room = 1.0 - abs(diff)
     common = min(room, max(-room, g.k_v * v + g.bias))
@@ -132,17 +143,21 @@ def cmd_from_thrust(
 
 
 def fit_gains(
-    samples: ArrayLike, deadband: float = 0.0, k_omega_fb: float = 1.0, with_bias: bool = False
+    samples: ArrayLike,
+    deadband: float = 0.0,
+    k_omega_fb: float = 1.0,
+    with_bias: bool = False,
+    k_v_fb: float = 1.0,
 ) -> ThrustGains:
     """Least-squares gains from steady-state samples: rows (left, right, v, omega).
 
     Solves ``left = k_v v - k_omega omega + b`` and ``right = k_v v + k_omega omega + b``
     jointly for (k_v, k_omega, b). By default ``b`` is held at 0 (a secant fit through
     the origin): the boat's drag grows faster than linearly with speed, so a free bias
-    comes out negative and "stop" (v = 0) would then drive the boat astern. With ``deadband`` > 0 the commands are first mapped
-    back through the dead-band compensation. Needs samples that vary both v and omega.
-    (The yaw-rate feedback is zero in a steady state, so it does not enter the fit;
-    ``k_omega_fb`` is copied into the result.)
+    comes out negative and "stop" (v = 0) would then drive the boat astern. With
+    ``deadband`` > 0 the commands are first mapped back through the dead-band compensation.
+    Needs samples that vary both v and omega. (The feedback terms are zero in a steady
+    state, so they do not enter the fit; ``k_omega_fb`` and ``k_v_fb`` are copied.)
     """
     s = np.asarray(samples, float)
     if s.ndim != 2 or s.shape[1] != 4 or len(s) < 2:
@@ -168,6 +183,7 @@ def fit_gains(
         bias=float(bias),
         deadband=deadband,
         k_omega_fb=k_omega_fb,
+        k_v_fb=k_v_fb,
     )
 
 
