@@ -80,3 +80,26 @@ class Gcs:
         if self._thread.is_alive():
             self._thread.join(1.0)
         self.conn.close()
+
+
+class AutopilotLoop:
+    """Runs a simulated Autopilot's poll/update at ~200 Hz on the monotonic clock."""
+
+    def __init__(self, ap, nav, close: bool = False) -> None:  # noqa: ANN001
+        self.ap, self.nav, self._close = ap, nav, close
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            t = time.monotonic()
+            self.ap.poll(t)
+            self.ap.update(t, self.nav)
+            time.sleep(0.005)
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+        if self._close:
+            self.ap.close()

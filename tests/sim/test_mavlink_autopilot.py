@@ -12,13 +12,12 @@ right = t - s, divided by |s| + |t| when that exceeds 1.
 from __future__ import annotations
 
 import math
-import threading
 import time
 from collections.abc import Iterator
 
 import pytest
 from helpers import free_port, wait_for
-from mavgcs import Gcs
+from mavgcs import AutopilotLoop, Gcs
 from pymavlink.dialects.v20 import ardupilotmega as mav2
 
 from sim.mavlink_autopilot import Autopilot, AutopilotConfig, NavSample
@@ -34,25 +33,7 @@ def sample(**kw) -> NavSample:  # noqa: ANN003
     return NavSample(**base)
 
 
-class Loop:
-    """Runs ``ap.poll``/``ap.update`` at ~200 Hz on the monotonic clock in a thread."""
-
-    def __init__(self, ap: Autopilot, nav: NavSample) -> None:
-        self.ap, self.nav = ap, nav
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            t = time.monotonic()
-            self.ap.poll(t)
-            self.ap.update(t, self.nav)
-            time.sleep(0.005)
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(2.0)
+Loop = AutopilotLoop
 
 
 def make(**cfg_kw) -> tuple[Autopilot, Gcs]:  # noqa: ANN003

@@ -15,6 +15,7 @@ from collections.abc import Iterator
 
 import pytest
 from helpers import free_port, wait_for
+from mavgcs import AutopilotLoop
 
 from common.bus import Bus
 from common.messages import Health, MissionOrigin, Odom, Thrust, VehicleCommand, VehicleStatus
@@ -46,30 +47,15 @@ def enu_expected() -> tuple[float, float]:
     return east, north
 
 
-class Loop:
-    """Runs an Autopilot's poll/update at ~200 Hz on the monotonic clock in a thread."""
+class Loop(AutopilotLoop):
+    """A simulated autopilot on ``port``, run in a thread (closed on stop)."""
 
     def __init__(self, port: int) -> None:
         # rc_timeout 5 s: only the bridge's own failsafe can neutralise the thrust quickly
         cfg = AutopilotConfig(
             endpoint=f"udpin:127.0.0.1:{port}", rates_hz=FAST_HB, rc_timeout_s=5.0
         )
-        self.ap = Autopilot(cfg)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            t = time.monotonic()
-            self.ap.poll(t)
-            self.ap.update(t, SAMPLE)
-            time.sleep(0.005)
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(2.0)
-        self.ap.close()
+        super().__init__(Autopilot(cfg), SAMPLE, close=True)
 
 
 class Pub:
