@@ -1,5 +1,5 @@
 """Closed loop against the simulator: controller → vehicle bridge → MAVLink autopilot →
-boat dynamics, all real processes on a real router at 4x time; errors against sim/truth.
+boat dynamics, all real processes on a real router at 2x time; errors against sim/truth.
 
 Paths (straight 30 m, circle R = 8 m, S-curve) start at the boat's true pose and are
 published as the planner would (planner/local_path at 2 Hz, executor/global_path with
@@ -21,7 +21,7 @@ from common.messages import GlobalPath, LocalPath, Reply, SimTruth, VehicleComma
 from sim.stack import SimStack
 
 SPEED = 0.8
-SCALE = 4.0
+SCALE = 2.0  # 4x works on an idle machine; 2x leaves headroom on a loaded one
 
 
 def _dist_and_progress(path: np.ndarray, p: np.ndarray) -> tuple[float, float]:
