@@ -23,6 +23,7 @@ physics-derived defaults of :class:`~.thrust_model.ThrustGains` are used (logged
 
 from __future__ import annotations
 
+import math
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -52,6 +53,8 @@ class ControllerConfig(ServiceConfig):
     """Cruise speed (m/s) until an executor/global_path gives a speed_hint."""
     gains_file: str = ""
     """Thrust gains TOML; "" = the bundled heron-sim.gains.toml (defaults if absent)."""
+    actuation_delay_s: float = 0.15
+    """Command-to-motion delay (s) the pose is predicted over, plus the odometry's age."""
     replan_timeout_s: float = 2.0
     """Timeout of the planner/replan query (s)."""
     mpc: MpcConfig = field(default_factory=MpcConfig)
@@ -181,10 +184,18 @@ class ControllerNode(Service):
         c = self.cfg.mpc
         speed = self.cfg.default_speed if hint is None else hint
         speed = float(np.clip(speed, 0.0, c.v_max))
+        # Delay compensation: odometry is ``now - stamp`` old and the command takes
+        # ``actuation_delay_s`` to act; predict the pose that far ahead (unicycle, with
+        # the measured v and omega) so the MPC plans from where the boat will be.
+        lag = min(max(0.0, now - odom.stamp) + self.cfg.actuation_delay_s, 0.5)
+        yaw0 = odom.yaw + 0.5 * odom.omega * lag
+        px = odom.x + odom.v * lag * math.cos(yaw0)
+        py = odom.y + odom.v * lag * math.sin(yaw0)
+        pyaw = odom.yaw + odom.omega * lag
         ref = sample_reference(
             self._polyline,
-            odom.x,
-            odom.y,
+            px,
+            py,
             speed,
             c.K,
             c.h,
@@ -192,7 +203,7 @@ class ControllerNode(Service):
             s_hint=self._progress,
         )
         self._progress = ref.progress
-        res = self.mpc.solve((odom.x, odom.y, odom.yaw), ref, u_prev=self.last_cmd)
+        res = self.mpc.solve((px, py, pyaw), ref, u_prev=self.last_cmd)
         self.last_result = res
         if not res.ok:
             self.count("qp_failed")
