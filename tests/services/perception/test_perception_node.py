@@ -1,0 +1,242 @@
+"""The perception node on a memory bus: rendered frames in, waterline points out (``step(t)``)."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+
+import cv2
+import numpy as np
+import pytest
+
+from common import clock
+from common.bus import Bus
+from common.config import load
+from common.geo import Origin
+from common.messages import CameraImage, DepthImage, Waterline
+from mission.graph import MissionGraph
+from services.perception.node import PerceptionConfig, PerceptionNode, main
+from services.perception.waterline import FREE, HIT
+from sim.camera import CameraConfig, Frame, StereoCamera
+from sim.scenario import Scenario
+from sim.world import Grid, World
+
+CAM = CameraConfig()
+SHORE_X = 10.0  # a straight north-south shore 10 m ahead of the boat's origin
+CENTRE = slice(220, 420)  # central columns (±100 px, about ±24 deg)
+
+
+def wall_world(wall_x: float) -> World:
+    """Open water for x < wall_x, land beyond (as in tests/sim/test_camera.py), 1 m grid."""
+    n = 400
+    x0 = y0 = -200.0
+    xs = x0 + np.arange(n) + 0.5
+    water = np.broadcast_to(xs[None, :] < wall_x, (n, n)).copy()
+    depth = np.where(water, 5.0, 0.0).astype(np.float32)
+    sc = Scenario()
+    sc.camera.ripple = 0.4
+    g = MissionGraph(n_nodes=1, start=0, targets=[], edges=[], stochastic_edges=[])
+    return World(g, Origin(46.96, 9.01), Grid(x0, y0, 1.0, water, depth), {}, [], scenario=sc)
+
+
+@pytest.fixture(scope="module")
+def camera() -> StereoCamera:
+    return StereoCamera(wall_world(SHORE_X))
+
+
+@pytest.fixture(scope="module")
+def frame(camera: StereoCamera) -> Frame:
+    return camera.render(0.0, 0.0, 0.0)
+
+
+def wait_for(cond: Callable[[], bool], timeout: float = 3.0) -> None:
+    t_end = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > t_end:
+            raise AssertionError("timed out waiting")
+        time.sleep(0.002)
+
+
+class TruthSegmenter:
+    """Returns a given mask (the simulator's true water mask) whatever the image."""
+
+    def __init__(self, mask: np.ndarray) -> None:
+        self.mask = mask
+        self.calls = 0
+
+    def predict(self, bgr: np.ndarray) -> np.ndarray:
+        assert bgr.shape == (360, 640, 3) and bgr.dtype == np.uint8
+        self.calls += 1
+        return self.mask
+
+
+class Rig:
+    def __init__(self, bus: Bus, segmenter, cfg: PerceptionConfig | None = None) -> None:
+        self.bus = bus
+        self.node = PerceptionNode(bus, cfg or PerceptionConfig(), segmenter=segmenter)
+        self.out: list[Waterline] = []
+        self.sub = bus.subscribe(Waterline.TOPIC, self.out.append)
+
+    def send(self, camera: StereoCamera, f: Frame, t: float, depth: bool = True) -> None:
+        c = camera.cfg
+        img = CameraImage(
+            jpeg=camera.encode(f.left),
+            width=c.width,
+            height=c.height,
+            fx=c.fx,
+            fy=c.fy,
+            cx=c.cx,
+            cy=c.cy,
+            baseline_m=c.baseline_m,
+            stamp=t,
+        )
+        self.bus.publish("camera/left", img)
+        if depth:
+            self.bus.publish(
+                DepthImage.TOPIC, DepthImage(depth=f.depth.astype(np.float16), stamp=t)
+            )
+        wait_for(lambda: self.node._left is not None and self.node._left.stamp == t)
+        if depth:
+            wait_for(lambda: self.node._depth is not None and self.node._depth.stamp == t)
+
+    def step(self, t: float) -> Waterline:
+        n = len(self.out)
+        assert self.node.step(t) is not None
+        wait_for(lambda: len(self.out) == n + 1)
+        return self.out[-1]
+
+    def close(self) -> None:
+        self.sub.close()
+        self.node.stop()
+
+
+@pytest.fixture
+def rig(memory_bus: Bus, frame: Frame) -> Iterator[Rig]:
+    r = Rig(memory_bus, TruthSegmenter(frame.water))
+    yield r
+    r.close()
+
+
+def test_rendered_frame_gives_points_on_the_shore(rig: Rig, camera: StereoCamera, frame) -> None:
+    rig.send(camera, frame, 100.0)
+    wl = rig.step(100.05)
+    assert wl.stamp == 100.0  # the observation's time, not the publish time
+    assert wl.rows.shape == (CAM.width,) and wl.points.shape == (CAM.width, 3)
+    centre = wl.points[CENTRE]
+    assert (wl.state[CENTRE] == HIT).all()
+    # The boat is at the world origin facing +x, so the shore is the plane x = SHORE_X in
+    # the boat frame (the camera sees it at optical depth SHORE_X - forward_m).
+    assert np.abs(centre[:, 0] - SHORE_X).max() < 0.5
+    # Lateral: the bearing of each column; height: on the water.
+    cols = np.arange(220, 420)
+    y_exp = -(cols - CAM.cx) * (centre[:, 0] - CAM.forward_m) / CAM.fx
+    assert np.abs(centre[:, 1] - y_exp).max() < 0.05
+    assert np.abs(centre[:, 2]).max() < 0.2
+    # The waterline row is the simulator's: r_w = cy + fy h / Z.
+    r_exp = CAM.cy + CAM.fy * CAM.height_m / (SHORE_X - CAM.forward_m)
+    assert np.abs(wl.rows[CENTRE] - r_exp).max() <= 1
+    # Every HIT column of the whole image lies on the shore plane too.
+    hit = wl.state == HIT
+    assert hit.mean() > 0.9
+    assert np.nanmax(np.abs(wl.points[hit, 0] - SHORE_X)) < 1.0
+    assert rig.node.counters["depth_columns"] > 0.9 * hit.sum()
+
+
+def test_without_depth_the_ray_still_finds_the_shore(rig: Rig, camera, frame) -> None:
+    rig.send(camera, frame, 10.0, depth=False)
+    wl = rig.step(10.1)
+    assert rig.node.counters["no_depth"] == 1 and rig.node.counters["depth_columns"] == 0
+    assert np.abs(wl.points[CENTRE, 0] - SHORE_X).max() < 0.6  # 1 px ≈ 0.9 m at 10 m
+
+
+def test_far_shore_is_free_and_points_nan(memory_bus: Bus) -> None:
+    cam = StereoCamera(wall_world(150.0))  # beyond the 35 m range
+    f = cam.render(0.0, 0.0, 0.0)
+    r = Rig(memory_bus, TruthSegmenter(f.water))
+    try:
+        r.send(cam, f, 5.0)
+        wl = r.step(5.1)
+        assert (wl.state == FREE).all() and np.isnan(wl.points).all()
+        assert (wl.rows == -1).all()
+    finally:
+        r.close()
+
+
+def test_only_new_fresh_frames_are_processed(rig: Rig, camera, frame) -> None:
+    rig.send(camera, frame, 1.0)
+    rig.step(1.1)
+    assert rig.node.step(1.3) is None  # nothing new
+    rig.send(camera, frame, 2.0)
+    assert rig.node.step(5.0) is None  # 3 s old: stale, dropped
+    assert rig.node.counters["stale"] == 1 and rig.node.status == "degraded"
+    rig.send(camera, frame, 6.0)
+    wl = rig.step(6.2)
+    assert wl.stamp == 6.0 and rig.node.status == "ok"
+    assert rig.node.segmenter.calls == 2
+
+
+def test_newest_frame_wins(rig: Rig, camera, frame) -> None:
+    rig.send(camera, frame, 3.0)
+    rig.send(camera, frame, 3.2)
+    wl = rig.step(3.3)
+    assert wl.stamp == 3.2 and rig.node.step(3.4) is None
+
+
+def test_health_reports_frame_to_publish_latency(rig: Rig, camera, frame) -> None:
+    rig.send(camera, frame, 50.0)
+    rig.step(50.25)
+    h = rig.node.health()
+    assert 250.0 <= h.latency_ms < 2000.0
+    assert h.counters["frames"] == 1 and h.counters["latency_ms_last"] >= 250
+    assert "loop_ms" in h.counters
+
+
+def test_bad_jpeg_is_counted_not_fatal(rig: Rig) -> None:
+    intr = dict(width=640, height=360, fx=224.0, fy=224.0, cx=319.5, cy=179.5, baseline_m=0.12)
+    msg = CameraImage(jpeg=b"not a jpeg", stamp=7.0, **intr)
+    rig.bus.publish("camera/left", msg)
+    wait_for(lambda: rig.node._left is not None and rig.node._left.stamp == 7.0)
+    assert rig.node.step(7.1) is None
+    assert rig.node.counters["bad_jpeg"] == 1
+
+
+def test_config_sections_and_entry_point(tmp_path) -> None:
+    p = tmp_path / "p.toml"
+    p.write_text("rate_hz = 4.0\n[camera]\nheight_m = 0.6\n[waterline]\ns = 7\n")
+    cfg = load(PerceptionConfig, p, {})
+    assert cfg.rate_hz == 4.0 and cfg.camera.height_m == 0.6 and cfg.waterline.s == 7
+    assert cfg.camera.forward_m == 0.2 and cfg.projection.max_range_m == 35.0
+    assert main(["--config", str(tmp_path / "missing.toml")]) == 2  # refused config
+
+
+def test_real_model_on_a_rendered_frame(memory_bus: Bus, camera, frame) -> None:
+    try:
+        from services.perception.model import DEFAULT_WEIGHTS
+        from services.perception.segment import Segmenter
+    except ImportError as e:
+        pytest.skip(f"segmentation model not importable: {e}")
+    if not DEFAULT_WEIGHTS.is_file():
+        pytest.skip(f"segmentation weights absent: {DEFAULT_WEIGHTS}")
+    seg = Segmenter.load()
+    pred = seg.predict(cv2.imdecode(np.frombuffer(camera.encode(frame.left), np.uint8), 1))
+    iou = (pred & frame.water).sum() / max(1, (pred | frame.water).sum())
+    r = Rig(memory_bus, seg)
+    try:
+        r.send(camera, frame, 20.0)
+        wl = r.step(20.1)
+        hit = wl.state[CENTRE] == HIT
+        assert wl.points.shape == (CAM.width, 3)
+        assert hit.mean() > 0.5, f"only {hit.mean():.0%} central columns hit (IoU {iou:.2f})"
+        x = wl.points[CENTRE][hit, 0]
+        assert abs(float(np.median(x)) - SHORE_X) < 1.0, f"IoU {iou:.2f}"
+    finally:
+        r.close()
+
+
+def test_timer_processes_live_frames(rig: Rig, camera, frame) -> None:
+    rig.node.start()
+    t = clock.now()
+    rig.send(camera, frame, t)
+    wait_for(lambda: any(w.stamp == t for w in rig.out))
+    h = rig.node.health()
+    assert h.status == "ok" and 0.0 < h.latency_ms < 1000.0
