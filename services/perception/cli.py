@@ -1,0 +1,173 @@
+"""``asv perception ...``: the water-segmentation model's offline tools.
+
+    asv perception train [--data DIR] [--render DIR ...] [--val-from N --val-to M]
+                         [--epochs E] [--seed S] [-o WEIGHTS]
+    asv perception eval --images DIR [--masks DIR] [--from N --to M] [--weights W] [--json]
+    asv perception export [--weights W] -o model.onnx
+
+``eval`` pairs images and masks by stem after stripping ``left_`` / ``mask_`` (so both
+heron-water's ``images/NNN.jpg`` + ``masks/NNN.png`` and a render directory's
+``left_NNNN.png`` + ``mask_NNNN.png`` work) and reports water IoU at 640 x 360: ``n``,
+``iou_mean`` (per image), ``iou_pooled`` (over all pixels) and ``fps``. ``export`` writes
+an ONNX graph (opset 17, fixed input (1, 3, 180, 320) RGB in [0, 1], output water
+probability (1, 1, 360, 640)).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+import warnings
+from collections.abc import Sequence
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+DEFAULT_DATA = ROOT.parent / "shared" / "data" / "heron-water"
+
+
+def _train(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    from services.perception.train import TrainConfig, train
+
+    if not args.data.is_dir():
+        print(f"asv perception train: no data directory {args.data}", file=sys.stderr)
+        return 2
+    cfg = TrainConfig(
+        data=args.data,
+        out=args.out,
+        render=list(args.render or []),
+        val_from=args.val_from,
+        val_to=args.val_to,
+        epochs=args.epochs,
+        seed=args.seed,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        render_per_epoch=args.render_per_epoch,
+        max_steps=args.max_steps,
+        loss=args.loss,
+        progress=not args.no_progress,
+        command=shlex.join(["asv", "perception", *argv]),
+    )
+    meta = train(cfg)
+    print(
+        json.dumps(
+            {
+                "weights": str(args.out),
+                "val": meta.get("val"),
+                "train_seconds": meta["train_seconds"],
+            }
+        )
+    )
+    return 0
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from services.perception.dataset import find_pairs
+    from services.perception.segment import Segmenter, evaluate
+
+    pairs = find_pairs(args.images, args.masks, args.lo, args.hi)
+    res = evaluate(Segmenter.load(args.weights), pairs)
+    if not args.per_image:
+        res.pop("per_image")
+    if args.json:
+        print(json.dumps(res))
+    else:
+        print(
+            f"{res['n']} images: water IoU mean {res['iou_mean']:.4f} "
+            f"(median {res['iou_median']:.4f}, min {res['iou_min']:.4f}), "
+            f"pooled {res['iou_pooled']:.4f}; {res['fps']} fps"
+        )
+    return 0
+
+
+def export_onnx(weights: Path, out: Path, opset: int = 17) -> Path:
+    """Export the model + sigmoid with a fixed input shape to ONNX (TorchScript exporter)."""
+    import torch
+
+    from services.perception.model import load_weights
+
+    model = load_weights(weights)
+    w, h = model.input_size
+
+    class Prob(torch.nn.Module):
+        def __init__(self, m: torch.nn.Module) -> None:
+            super().__init__()
+            self.m = m
+
+        def forward(self, x: torch.Tensor) -> torch.Tensor:
+            return torch.sigmoid(self.m(x))
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with torch.no_grad(), warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # the legacy exporter is wanted
+        torch.onnx.export(
+            Prob(model).eval(),
+            (torch.rand(1, 3, h, w),),
+            str(out),
+            input_names=["rgb"],
+            output_names=["water_prob"],
+            opset_version=opset,
+            dynamo=False,
+        )
+    return out
+
+
+def _export(args: argparse.Namespace) -> int:
+    out = export_onnx(args.weights, args.out, args.opset)
+    print(f"wrote {out}")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from services.perception.model import DEFAULT_WEIGHTS
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    ap = argparse.ArgumentParser(prog="asv perception", description="water segmentation tools")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+
+    t = sub.add_parser("train", help="train the eWaSR-style model")
+    t.add_argument("--data", type=Path, default=DEFAULT_DATA, help="heron-water directory")
+    t.add_argument("--render", type=Path, action="append", help="asv sim render output dir")
+    t.add_argument("--val-from", type=int, default=181, help="first validation frame")
+    t.add_argument("--val-to", type=int, default=225, help="last validation frame")
+    t.add_argument("--epochs", type=int, default=60)
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--batch-size", type=int, default=12)
+    t.add_argument("--lr", type=float, default=3e-3)
+    t.add_argument("--render-per-epoch", type=int, default=120)
+    t.add_argument("--loss", choices=("bce+dice", "bce+lovasz"), default="bce+dice")
+    t.add_argument("--max-steps", type=int, default=None, help="stop after N steps (smoke)")
+    t.add_argument("--no-progress", action="store_true", help="no tqdm bar")
+    t.add_argument("-o", "--out", type=Path, default=DEFAULT_WEIGHTS, help="weights file")
+
+    e = sub.add_parser("eval", help="water IoU on image/mask pairs")
+    e.add_argument("--images", type=Path, required=True)
+    e.add_argument("--masks", type=Path, default=None, help="default: --images")
+    e.add_argument("--from", dest="lo", type=int, default=None, help="first numeric stem")
+    e.add_argument("--to", dest="hi", type=int, default=None, help="last numeric stem")
+    e.add_argument("--weights", type=Path, default=DEFAULT_WEIGHTS)
+    e.add_argument("--json", action="store_true", help="print JSON")
+    e.add_argument("--per-image", action="store_true", help="include per-image IoUs")
+
+    x = sub.add_parser("export", help="export to ONNX")
+    x.add_argument("--weights", type=Path, default=DEFAULT_WEIGHTS)
+    x.add_argument("--opset", type=int, default=17)
+    x.add_argument("-o", "--out", type=Path, required=True)
+
+    args = ap.parse_args(argv)
+    from services.perception.model import WeightsError
+
+    try:
+        if args.cmd == "train":
+            return _train(args, argv)
+        if args.cmd == "eval":
+            return _eval(args)
+        return _export(args)
+    except (WeightsError, FileNotFoundError) as err:
+        print(f"asv perception {args.cmd}: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,105 @@
+"""Water segmentation at inference time: :class:`Segmenter` (used by the perception node).
+
+    seg = Segmenter.load()                 # services/perception/weights/ewasr-heron.pt
+    water = seg.predict(bgr)               # bool (H, W), True = water
+    prob = seg.predict_prob(bgr)           # float32 (H, W) in [0, 1]
+
+Torch CPU inference without autograd, 2 intra-op threads, channels-last memory layout
+(measured ~10 % faster than contiguous on 2 cores). The image is resized to the model's
+input size (320 x 180); the output is at the model's output size (640 x 360) and resized
+to the image's own size if that differs. :func:`evaluate` computes water IoU over
+image/mask pairs (per image and pooled over all pixels).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from services.perception.dataset import Pair, load_pair, to_input
+from services.perception.model import DEFAULT_WEIGHTS, EWaSRLite, load_weights
+
+THREADS = 2
+
+
+class Segmenter:
+    """A loaded water-segmentation model; see the module docstring."""
+
+    def __init__(self, model: EWaSRLite, path: Path | None = None, threads: int = THREADS):
+        torch.set_num_threads(threads)
+        self.path = path
+        self.model = model.eval().to(memory_format=torch.channels_last)
+        self.input_size = model.input_size  # (w, h)
+        self.output_size = model.output_size  # (w, h)
+
+    @classmethod
+    def load(cls, path: Path | str = DEFAULT_WEIGHTS, threads: int = THREADS) -> Segmenter:
+        """Load weights strictly (:class:`~services.perception.model.WeightsError` if bad)."""
+        path = Path(path)
+        return cls(load_weights(path), path, threads)
+
+    @torch.inference_mode()
+    def logits(self, x: torch.Tensor) -> torch.Tensor:
+        """Raw model: RGB [0, 1] (N, 3, h, w) -> logits (N, 1, H_out, W_out)."""
+        return self.model(x.contiguous(memory_format=torch.channels_last))
+
+    def predict_prob(self, bgr: np.ndarray) -> np.ndarray:
+        """Water probability float32 (H, W) of a BGR uint8 image (H, W, 3)."""
+        x = torch.from_numpy(to_input(bgr, self.input_size))[None]
+        prob = torch.sigmoid(self.logits(x))[0, 0].numpy()
+        h, w = bgr.shape[:2]
+        if prob.shape != (h, w):
+            prob = cv2.resize(prob, (w, h), interpolation=cv2.INTER_LINEAR)
+        return np.ascontiguousarray(prob, np.float32)
+
+    def predict(self, bgr: np.ndarray) -> np.ndarray:
+        """Water mask bool (H, W) of a BGR uint8 image (H, W, 3): probability > 0.5."""
+        return self.predict_prob(bgr) > 0.5
+
+
+def water_iou(pred: np.ndarray, true: np.ndarray) -> float:
+    """Water IoU of two bool masks; 1.0 when neither has any water."""
+    union = int(np.logical_or(pred, true).sum())
+    if union == 0:
+        return 1.0
+    return float(np.logical_and(pred, true).sum() / union)
+
+
+def evaluate(seg: Segmenter, pairs: Iterable[Pair], size: tuple[int, int] = (640, 360)) -> dict:
+    """IoU of the water class at ``size`` (w, h) over image/mask pairs.
+
+    Returns ``n``, ``iou_mean`` (per image; no water in both counts 1), ``iou_median``,
+    ``iou_min``, ``iou_pooled`` (intersection and union summed over all pixels), ``fps``
+    (end-to-end :meth:`Segmenter.predict` rate, disk reads excluded) and ``per_image``.
+    """
+    ious: dict[str, float] = {}
+    inter = union = 0
+    t_pred = 0.0
+    for p in pairs:
+        bgr, true = load_pair(p)
+        if (bgr.shape[1], bgr.shape[0]) != tuple(size):
+            bgr = cv2.resize(bgr, size, interpolation=cv2.INTER_AREA)
+            true = cv2.resize(true.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST) > 0
+        t0 = time.perf_counter()
+        pred = seg.predict(bgr)
+        t_pred += time.perf_counter() - t0
+        ious[p.stem] = water_iou(pred, true)
+        inter += int(np.logical_and(pred, true).sum())
+        union += int(np.logical_or(pred, true).sum())
+    if not ious:
+        raise ValueError("no image/mask pairs to evaluate")
+    v = np.array(list(ious.values()))
+    return {
+        "n": len(ious),
+        "iou_mean": round(float(v.mean()), 4),
+        "iou_pooled": round(inter / union if union else 1.0, 4),
+        "iou_median": round(float(np.median(v)), 4),
+        "iou_min": round(float(v.min()), 4),
+        "fps": round(len(ious) / t_pred, 1) if t_pred > 0 else None,
+        "per_image": {k: round(x, 4) for k, x in ious.items()},
+    }

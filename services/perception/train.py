@@ -1,0 +1,246 @@
+"""Training of the water-segmentation model (``asv perception train``).
+
+Data: heron-water frames outside the validation block (the block is fixed up front,
+default 181-225: the last 45 frames in capture order, as in ``bench/quickseg.py``) plus
+any ``asv sim render`` directories (``--render DIR``, with their true masks). Each epoch
+visits every real training frame once plus ``render_per_epoch`` rendered frames drawn
+at random. Samples are augmented (:class:`~services.perception.dataset.Augmenter`) and
+CutMix-ed (p = 0.3) per batch; loss is BCE + soft dice of the water class at the
+model's input resolution; AdamW with a one-cycle cosine schedule. After every epoch
+the model is evaluated on the validation block at 640 x 360 and the best (mean of
+pooled and per-image IoU) is written, as fp16 weights + JSON metadata
+(:func:`~services.perception.model.save_weights`). ``torch.set_num_threads(2)``.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import platform
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+import torch.nn.functional as F
+from tqdm import tqdm
+
+from services.perception.dataset import (
+    Augmenter,
+    Pair,
+    cutmix,
+    data_hash,
+    find_pairs,
+    load_training_set,
+)
+from services.perception.model import EWaSRLite, load_weights, n_params, save_weights
+from services.perception.segment import Segmenter, evaluate
+
+
+@dataclass
+class TrainConfig:
+    data: Path
+    out: Path
+    render: list[Path] = field(default_factory=list)
+    val_from: int = 181
+    val_to: int = 225
+    epochs: int = 60
+    seed: int = 0
+    batch_size: int = 12
+    lr: float = 3e-3
+    weight_decay: float = 1e-4
+    render_per_epoch: int = 120
+    cutmix_p: float = 0.3
+    loss: str = "bce+dice"  # or "bce+lovasz"
+    max_steps: int | None = None  # stop after this many optimiser steps (smoke tests)
+    progress: bool = True
+    command: str = ""
+
+
+def log(msg: str) -> None:
+    print(f"[perception.train] {msg}", file=sys.stderr, flush=True)
+
+
+def loss_fn(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """BCE + (1 - soft dice of water), dice per image then averaged."""
+    bce = F.binary_cross_entropy_with_logits(logits, target)
+    p = torch.sigmoid(logits)
+    inter = (p * target).sum(dim=(1, 2, 3))
+    denom = p.sum(dim=(1, 2, 3)) + target.sum(dim=(1, 2, 3))
+    dice = (2 * inter + 1.0) / (denom + 1.0)
+    return bce + (1 - dice).mean()
+
+
+def lovasz_hinge(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Lovasz hinge (Berman et al. 2018): a convex surrogate of 1 - IoU, per image."""
+    losses = []
+    for lg, t in zip(logits.flatten(1), (target > 0.5).float().flatten(1), strict=True):
+        signs = 2.0 * t - 1.0
+        errors = 1.0 - lg * signs
+        errors_sorted, perm = torch.sort(errors, descending=True)
+        gt = t[perm]
+        inter = gt.sum() - gt.cumsum(0)
+        union = gt.sum() + (1.0 - gt).cumsum(0)
+        jac = 1.0 - inter / union
+        grad = torch.cat([jac[:1], jac[1:] - jac[:-1]])
+        losses.append(torch.dot(F.relu(errors_sorted), grad))
+    return torch.stack(losses).mean()
+
+
+def split_heron(data: Path, val_from: int, val_to: int) -> tuple[list[Pair], list[Pair]]:
+    """(train = frames outside [val_from, val_to], validation = frames inside)."""
+    pairs = find_pairs(data)
+    val = [p for p in pairs if p.num is not None and val_from <= p.num <= val_to]
+    train = [p for p in pairs if p not in val]
+    return train, val
+
+
+def train(cfg: TrainConfig) -> dict:
+    """Train, write the best-validation weights to ``cfg.out``; returns the metadata."""
+    torch.set_num_threads(2)
+    cv2.setNumThreads(1)
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    t_start = time.perf_counter()
+
+    real_train, val = split_heron(cfg.data, cfg.val_from, cfg.val_to)
+    if not real_train:
+        raise FileNotFoundError(f"no training frames outside [{cfg.val_from}, {cfg.val_to}]")
+    rendered: list[Pair] = []
+    for d in cfg.render:
+        rendered += find_pairs(d)
+    model = EWaSRLite()
+    size = model.input_size
+    log(
+        f"{len(real_train)} real training frames, {len(rendered)} rendered, "
+        f"validation block {cfg.val_from}-{cfg.val_to} ({len(val)} frames); "
+        f"{n_params(model):,} parameters; input {size[0]}x{size[1]}"
+    )
+    r_imgs, r_masks = load_training_set(real_train, size)
+    s_imgs, s_masks = load_training_set(rendered, size)
+    imgs, masks = r_imgs + s_imgs, r_masks + s_masks
+    n_real = len(r_imgs)
+    n_render = min(cfg.render_per_epoch, len(s_imgs))
+    per_epoch = n_real + n_render
+    steps_per_epoch = math.ceil(per_epoch / cfg.batch_size)
+    total = cfg.epochs * steps_per_epoch
+    if cfg.max_steps is not None:
+        total = min(total, cfg.max_steps)
+
+    model = model.to(memory_format=torch.channels_last).train()
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    sched = torch.optim.lr_scheduler.OneCycleLR(
+        opt,
+        max_lr=cfg.lr,
+        total_steps=max(total, 2),
+        pct_start=0.1,
+        anneal_strategy="cos",
+        div_factor=20,
+        final_div_factor=200,
+    )
+    aug = Augmenter(rng)
+    best: dict | None = None
+    best_state = None
+    history = []
+    step = 0
+    loss_ema = float("nan")
+    bar = tqdm(total=total, desc="train", unit="step", file=sys.stderr, disable=not cfg.progress)
+    for epoch in range(cfg.epochs):
+        order = list(rng.permutation(n_real))
+        if n_render:
+            order += list(n_real + rng.choice(len(s_imgs), n_render, replace=False))
+        order = [order[i] for i in rng.permutation(len(order))]
+        model.train()
+        for b in range(steps_per_epoch):
+            if step >= total:
+                break
+            idx = order[b * cfg.batch_size : (b + 1) * cfg.batch_size]
+            xs, ys = zip(*(aug(imgs[k], masks[k]) for k in idx), strict=True)
+            x = torch.from_numpy(np.stack(xs))
+            y = torch.from_numpy(np.stack(ys))[:, None]
+            x, y = cutmix(x, y, rng, cfg.cutmix_p)
+            x = x.contiguous(memory_format=torch.channels_last)
+            logits = model(x, out_size=y.shape[-2:])
+            if cfg.loss == "bce+lovasz":
+                loss = F.binary_cross_entropy_with_logits(logits, y) + lovasz_hinge(logits, y)
+            else:
+                loss = loss_fn(logits, y)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            sched.step()
+            step += 1
+            v = float(loss.detach())
+            loss_ema = v if math.isnan(loss_ema) else 0.95 * loss_ema + 0.05 * v
+            bar.update(1)
+            bar.set_postfix(ep=epoch + 1, loss=f"{loss_ema:.3f}", best=_fmt(best))
+        model.eval()
+        ev = evaluate(Segmenter(model), val) if val else {"iou_pooled": 0.0, "iou_mean": 0.0}
+        score = 0.5 * (ev["iou_pooled"] + ev["iou_mean"])
+        history.append(
+            {"epoch": epoch + 1, "loss": round(loss_ema, 4), **_short(ev), "score": round(score, 4)}
+        )
+        if best is None or score > best["score"]:
+            best = {"epoch": epoch + 1, "score": score, **_short(ev)}
+            best_state = copy.deepcopy(model.state_dict())
+        bar.set_postfix(ep=epoch + 1, loss=f"{loss_ema:.3f}", best=_fmt(best))
+        if step >= total:
+            break
+    bar.close()
+    train_s = time.perf_counter() - t_start
+
+    # Write the best epoch (fp16), reload it strictly and report its own val metrics.
+    final = EWaSRLite()
+    final.load_state_dict(best_state)
+    meta = {
+        "training_command": cfg.command,
+        "train_seconds": round(train_s, 1),
+        "epochs": cfg.epochs,
+        "steps": step,
+        "best_epoch": best["epoch"],
+        "seed": cfg.seed,
+        "params": n_params(final),
+        "train_data": {
+            "heron_water": str(cfg.data),
+            "heron_train_frames": len(real_train),
+            "render_dirs": [str(d) for d in cfg.render],
+            "render_frames": len(rendered),
+            "render_per_epoch": n_render,
+        },
+        "val_block": [cfg.val_from, cfg.val_to],
+        "data_hash": {
+            "heron_train": data_hash(real_train),
+            "heron_val": data_hash(val) if val else None,
+            "render": data_hash(rendered) if rendered else None,
+        },
+        "settings": {
+            k: (str(v) if isinstance(v, Path) else v)
+            for k, v in asdict(cfg).items()
+            if k not in ("data", "out", "render", "command", "progress")
+        },
+        "torch": torch.__version__,
+        "machine": platform.machine(),
+        "history": history,
+    }
+    save_weights(final, cfg.out, meta)
+    if val:
+        ev = evaluate(Segmenter(load_weights(cfg.out)), val)
+        meta["val"] = {"frames": [cfg.val_from, cfg.val_to], **_short(ev)}
+        save_weights(final, cfg.out, meta)
+        log(
+            f"best epoch {best['epoch']}: val {cfg.val_from}-{cfg.val_to} IoU pooled "
+            f"{ev['iou_pooled']:.4f}, mean {ev['iou_mean']:.4f} (fp16 weights)"
+        )
+    log(f"wrote {cfg.out} after {train_s:.0f} s")
+    return meta
+
+
+def _short(ev: dict) -> dict:
+    return {k: ev[k] for k in ("iou_pooled", "iou_mean", "iou_min") if k in ev}
+
+
+def _fmt(best: dict | None) -> str:
+    return "-" if best is None else f"{best['iou_pooled']:.3f}/{best['iou_mean']:.3f}"

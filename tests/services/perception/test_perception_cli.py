@@ -1,0 +1,85 @@
+"""``asv perception`` eval / train / export on tiny temporary datasets (no ../shared)."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from services.perception.cli import main
+from services.perception.model import load_weights, metadata_path
+
+
+def _frame(i: int) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(i)
+    img = np.zeros((360, 640, 3), np.uint8)
+    img[:120] = (230, 200, 170)
+    img[120:180] = (40, 100, 40)
+    img[180:] = (110, 80, 50)
+    img = np.clip(img + rng.normal(0, 8, img.shape), 0, 255).astype(np.uint8)
+    mask = np.zeros((360, 640), np.uint8)
+    mask[180:] = 255
+    return img, mask
+
+
+@pytest.fixture
+def heron(tmp_path):
+    d = tmp_path / "heron"
+    (d / "images").mkdir(parents=True)
+    (d / "masks").mkdir()
+    for i in (1, 2):
+        img, m = _frame(i)
+        cv2.imwrite(str(d / "images" / f"{i:03d}.jpg"), img)
+        cv2.imwrite(str(d / "masks" / f"{i:03d}.png"), m)
+    return d
+
+
+def test_eval_heron_layout(heron, capsys) -> None:
+    rc = main(
+        ["eval", "--images", str(heron / "images"), "--masks", str(heron / "masks"), "--json"]
+    )
+    assert rc == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["n"] == 2
+    for k in ("iou_mean", "iou_pooled"):
+        assert 0.0 <= res[k] <= 1.0
+    assert res["fps"] > 0
+    rc = main(["eval", "--images", str(heron), "--from", "2", "--to", "2", "--json"])
+    assert rc == 0 and json.loads(capsys.readouterr().out)["n"] == 1
+
+
+def test_eval_render_layout(tmp_path, capsys) -> None:
+    d = tmp_path / "render"
+    d.mkdir()
+    for i in (0, 1):
+        img, m = _frame(i)
+        cv2.imwrite(str(d / f"left_{i:04d}.png"), img)
+        cv2.imwrite(str(d / f"right_{i:04d}.png"), img)
+        cv2.imwrite(str(d / f"mask_{i:04d}.png"), m)
+    assert main(["eval", "--images", str(d), "--masks", str(d), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["n"] == 2
+    assert main(["eval", "--images", str(d)]) == 0
+    assert "2 images: water IoU" in capsys.readouterr().out
+
+
+def test_eval_missing_weights_names_file(heron, tmp_path, capsys) -> None:
+    w = tmp_path / "absent.pt"
+    assert main(["eval", "--images", str(heron), "--weights", str(w)]) == 2
+    assert "absent.pt" in capsys.readouterr().err
+
+
+def test_train_one_step(heron, tmp_path, capsys) -> None:
+    out = tmp_path / "w" / "tiny.pt"
+    argv = ["train", "--data", str(heron), "--val-from", "2", "--val-to", "2"]
+    argv += ["--epochs", "1", "--max-steps", "1", "--batch-size", "2", "--no-progress"]
+    argv += ["-o", str(out)]
+    assert main(argv) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["weights"] == str(out)
+    load_weights(out)
+    meta = json.loads(metadata_path(out).read_text())
+    assert meta["steps"] == 1 and meta["val_block"] == [2, 2]
+    assert meta["training_command"].startswith("asv perception train")
+    assert set(meta["data_hash"]) >= {"heron_train", "heron_val"}
