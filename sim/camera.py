@@ -86,6 +86,18 @@ class CameraConfig:
     def cy(self) -> float:
         return (self.height - 1) / 2.0
 
+    def intrinsics(self) -> dict[str, float | int]:
+        """The intrinsics fields of a ``CameraImage`` message (pixels; baseline m)."""
+        return {
+            "width": self.width,
+            "height": self.height,
+            "fx": self.fx,
+            "fy": self.fy,
+            "cx": self.cx,
+            "cy": self.cy,
+            "baseline_m": self.baseline_m,
+        }
+
 
 @dataclass
 class Frame:

@@ -99,16 +99,7 @@ class SimNode(Service):
         assert self.camera is not None
         x, y, yaw = self.sim.pose()
         f = self.camera.render(x, y, yaw)
-        c = self.camera.cfg
-        intr = dict(
-            width=c.width,
-            height=c.height,
-            fx=c.fx,
-            fy=c.fy,
-            cx=c.cx,
-            cy=c.cy,
-            baseline_m=c.baseline_m,
-        )
+        intr = self.camera.cfg.intrinsics()
         self.publish("camera/left", CameraImage(jpeg=self.camera.encode(f.left), **intr))
         self.publish("camera/right", CameraImage(jpeg=self.camera.encode(f.right), **intr))
         self.publish(DepthImage.TOPIC, DepthImage(depth=f.depth.astype(np.float16)))

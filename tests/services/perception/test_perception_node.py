@@ -78,18 +78,7 @@ class Rig:
         self.sub = bus.subscribe(Waterline.TOPIC, self.out.append)
 
     def send(self, camera: StereoCamera, f: Frame, t: float, depth: bool = True) -> None:
-        c = camera.cfg
-        img = CameraImage(
-            jpeg=camera.encode(f.left),
-            width=c.width,
-            height=c.height,
-            fx=c.fx,
-            fy=c.fy,
-            cx=c.cx,
-            cy=c.cy,
-            baseline_m=c.baseline_m,
-            stamp=t,
-        )
+        img = CameraImage(jpeg=camera.encode(f.left), **camera.cfg.intrinsics(), stamp=t)
         self.bus.publish("camera/left", img)
         if depth:
             self.bus.publish(
