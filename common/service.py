@@ -108,6 +108,7 @@ class Service:
         self._subs: list[Subscription] = []
         self._timers: list[Timer] = []
         self._main: Timer | None = None
+        self._latency_ms: float | None = None
         self._started = False
         self._stopped = threading.Event()
         self.setup()
@@ -163,13 +164,25 @@ class Service:
             if s.stats.callback_errors:
                 counters[f"{s.topic}.callback_errors"] = s.stats.callback_errors
         main = self._main
+        loop_ms = float(main.mean_ms) if main else 0.0
+        latency = loop_ms
+        if self._latency_ms is not None:  # a service measuring end-to-end latency itself
+            counters["loop_ms"] = int(round(loop_ms))
+            latency = max(0.0, self._latency_ms)
         return Health(
             status=self.status,
             message=self.message,
             loop_hz=float(main.rate.achieved_hz) if main else 0.0,
             counters=counters,
-            latency_ms=float(main.mean_ms) if main else 0.0,
+            latency_ms=latency,
         )
+
+    def report_latency(self, ms: float, smoothing: float = 0.2) -> None:
+        """Report a measured latency (ms, e.g. sensor stamp → publish): ``health`` then
+        carries its moving average as ``latency_ms`` and the main loop's time as the
+        ``loop_ms`` counter."""
+        prev = self._latency_ms
+        self._latency_ms = ms if prev is None else prev + smoothing * (ms - prev)
 
     def _beat(self) -> None:
         self.bus.publish(f"health/{self.name}", self.health())

@@ -31,7 +31,6 @@ processed frames.
 
 from __future__ import annotations
 
-import dataclasses
 import threading
 import time
 from dataclasses import dataclass, field
@@ -43,7 +42,7 @@ import numpy as np
 from common import clock
 from common.bus import Bus
 from common.config import ConfigError
-from common.messages import CameraImage, DepthImage, Health, Waterline
+from common.messages import CameraImage, DepthImage, Waterline
 from common.service import Service, ServiceConfig, run_service
 from services.perception.projection import (
     CameraExtrinsics,
@@ -120,7 +119,6 @@ class PerceptionNode(Service):
         self._depth: DepthImage | None = None
         self._seen: float | None = None  # stamp of the last left frame taken
         self._last_processed: float | None = None
-        self.latency_ms: float | None = None
         self.last: Waterline | None = None
         self.last_mask: np.ndarray | None = None
         self.subscribe("camera/left", self._on_left, msg_type=CameraImage, latest_only=True)
@@ -137,16 +135,6 @@ class PerceptionNode(Service):
         with self._lock:
             if self._depth is None or msg.stamp >= self._depth.stamp:
                 self._depth = msg
-
-    # -- health ------------------------------------------------------------------------
-    def health(self) -> Health:
-        h = super().health()
-        counters = dict(h.counters)
-        counters["loop_ms"] = int(round(h.latency_ms))
-        lat = self.latency_ms
-        return dataclasses.replace(
-            h, counters=counters, latency_ms=max(0.0, lat) if lat is not None else 0.0
-        )
 
     # -- the processing step ------------------------------------------------------------
     def _tick(self) -> None:
@@ -201,9 +189,7 @@ class PerceptionNode(Service):
         self.publish(Waterline.TOPIC, msg)
         self.last = msg
         lat = (now + (time.perf_counter() - t0) - left.stamp) * 1e3
-        self.latency_ms = (
-            lat if self.latency_ms is None else self.latency_ms + 0.2 * (lat - self.latency_ms)
-        )
+        self.report_latency(lat)
         self.count("frames")
         self.counters["latency_ms_last"] = max(0, int(round(lat)))
         self.count("ransac_outliers", self.filter.outliers)
