@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable, Iterator
 
 import cv2
 import numpy as np
 import pytest
+from helpers import wait_for as poll
 
 from common import clock
 from common.bus import Bus
@@ -50,11 +50,8 @@ def frame(camera: StereoCamera) -> Frame:
 
 
 def wait_for(cond: Callable[[], bool], timeout: float = 3.0) -> None:
-    t_end = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > t_end:
-            raise AssertionError("timed out waiting")
-        time.sleep(0.002)
+    """``helpers.wait_for`` that fails the test on a timeout."""
+    assert poll(cond, timeout, step=0.002), "timed out waiting"
 
 
 class TruthSegmenter:
@@ -224,8 +221,14 @@ def test_real_model_on_a_rendered_frame(memory_bus: Bus, camera, frame) -> None:
 
 def test_timer_processes_live_frames(rig: Rig, camera, frame) -> None:
     rig.node.start()
-    t = clock.now()
-    rig.send(camera, frame, t)
-    wait_for(lambda: any(w.stamp == t for w in rig.out))
+
+    def fresh_frame_processed() -> bool:
+        # A frame older than stale_s is (rightly) dropped, so keep sending fresh ones
+        # until the running timer has turned one into a waterline.
+        t = clock.now()
+        rig.send(camera, frame, t)
+        return poll(lambda: any(w.stamp == t for w in rig.out), 0.6)
+
+    wait_for(fresh_frame_processed, 10.0)
     h = rig.node.health()
     assert h.status == "ok" and 0.0 < h.latency_ms < 1000.0
