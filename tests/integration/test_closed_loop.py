@@ -4,7 +4,8 @@ boat dynamics, all real processes on a real router at 2x time; errors against si
 Paths (straight 30 m, circle R = 8 m, S-curve) start at the boat's true pose and are
 published as the planner would (planner/local_path at 2 Hz, executor/global_path with
 the speed hint). Cross-track error = distance from sim/truth to the path polyline,
-computed here from geometry, over the samples after the first metre of progress.
+computed here from geometry, over the samples between the first metre of progress and
+the last half metre (the stop at the end is not path tracking).
 """
 
 from __future__ import annotations
@@ -112,7 +113,9 @@ class Driver:
         errs = []
         for m in got:
             d, prog = _dist_and_progress(path, np.array([m.x, m.y]))
-            if prog > 1.0:
+            # Tracking: after the first metre, before the last half metre (where the
+            # boat brakes to stop and "cross-track" degenerates to distance to the end).
+            if 1.0 < prog < length - 0.5:
                 errs.append(d)
         e = np.asarray(errs)
         return float(np.sqrt(np.mean(e**2))), float(e.max()), errs
