@@ -51,9 +51,12 @@ def circle(x, y, yaw, r=8.0) -> np.ndarray:
 
 
 def s_curve(x, y, yaw, length=36.0, amp=3.0, wave=18.0) -> np.ndarray:
+    """Two sine periods (radius of curvature down to 2.7 m) about an axis turned so that
+    the curve leaves the boat along its heading (a planner's path starts tangent to it)."""
     s = np.linspace(0, length, 145)
     lat = amp * np.sin(2 * math.pi * s / wave)
-    c, si = math.cos(yaw), math.sin(yaw)
+    axis = yaw - math.atan(amp * 2 * math.pi / wave)
+    c, si = math.cos(axis), math.sin(axis)
     return np.column_stack([x + s * c - lat * si, y + s * si + lat * c])
 
 
@@ -143,14 +146,9 @@ def test_tracks_line_circle_and_s_curve(scenario: str, limit: float) -> None:
         )
         for name, (rms, _, n) in results.items():
             assert n > 50, name
-            assert rms < 2 * limit, (scenario, name, rms)  # never far off
+            assert rms < limit, (scenario, name, rms)
         with drv.lock:
             assert drv.truth[-1].collisions == 0
-        # The acceptance figure. Known unmet (issue 8 left open): the calm S-curve reaches
-        # 0.31-0.38 m RMS when this runs inside the full suite (0.10-0.18 m alone).
-        over = {k: round(v[0], 3) for k, v in results.items() if v[0] >= limit}
-        if over:
-            pytest.xfail(f"{scenario}: cross-track RMS over {limit} m: {over}")
 
 
 def test_pinned_against_a_log_backs_off_and_asks_for_a_replan() -> None:
