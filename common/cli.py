@@ -37,6 +37,7 @@ TOOLS = {
     "mission": "mission.cli",
     "sim": "sim.cli",
     "controller": "services.controller.cli",
+    "perception": "services.perception.cli",
 }  # `asv mission ...` → mission.cli.main
 
 
