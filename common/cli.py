@@ -38,6 +38,7 @@ TOOLS = {
     "sim": "sim.cli",
     "controller": "services.controller.cli",
     "perception": "services.perception.cli",
+    "map": "services.mapper.cli",
 }  # `asv mission ...` → mission.cli.main
 
 

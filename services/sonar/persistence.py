@@ -1,0 +1,173 @@
+"""Persistence filter over successive scans of a bearing (pure numpy; the paper's "Obstacle
+Detection with Sonar").
+
+A single ping's detection may be a noise spike, a fish or a bubble cloud; a real obstacle
+is there again the next time the head passes the same bearing. A detection is
+**confirmed** when the same head angle gave a detection in ``n_scans`` (2) successive
+scans, each consistent with the one before:
+
+- **range**: ``|r_now - r_expected| <= range_tolerance_m`` (0.5 m), where ``r_expected``
+  is the previous detection's range, or, when the boat's pose is known at both pings
+  (:meth:`PersistenceFilter.update`'s ``pose``, any fixed local frame, e.g. dead-reckoned
+  odometry), the range from the transducer now to where the previous detection was
+  (so a boat moving at 1 m/s still confirms what it approaches; without a pose this is
+  the paper's plain rule, valid while the boat is slow or still);
+- **echo shape**: the cosine similarity of the two intensity vectors is above
+  ``min_cosine`` (0.9). The vectors are the smoothed intensities within
+  ``+-window_m`` (1 m) of each detection (each centred on its own detection, so a
+  range change does not misalign them; blind-zone samples count as 0).
+
+A bearing that had no detection, or whose previous detection is older than
+``max_gap_s`` (10 s, e.g. across a device outage), starts again at a streak of 1. Bearings
+are independent (keyed by the integer head angle in gradians).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from services.sonar.detect import PingAnalysis
+
+Pose = tuple[float, float, float]  # x, y (m), yaw (rad, CCW) in any fixed local frame
+
+
+@dataclass
+class PersistenceConfig:
+    """Persistence filter settings (TOML section ``[persistence]``)."""
+
+    n_scans: int = 2
+    """Successive consistent scans of a bearing needed to confirm (1 = no filter)."""
+    min_cosine: float = 0.9
+    """Cosine similarity of the intensity vectors must exceed this."""
+    range_tolerance_m: float = 0.5
+    """|range now - range expected| must not exceed this (m)."""
+    window_m: float = 1.0
+    """Half-length (m) of the intensity vector around each detection."""
+    max_gap_s: float = 10.0
+    """A previous detection older than this (s) does not count."""
+
+    def __post_init__(self) -> None:
+        if self.n_scans < 1:
+            raise ValueError(f"persistence.n_scans must be >= 1, got {self.n_scans}")
+        if not -1.0 <= self.min_cosine < 1.0:
+            raise ValueError(f"persistence.min_cosine must be in [-1, 1), got {self.min_cosine}")
+        for k in ("range_tolerance_m", "window_m", "max_gap_s"):
+            if not getattr(self, k) > 0:
+                raise ValueError(f"persistence.{k} must be > 0, got {getattr(self, k)}")
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """The filter's answer for one ping: ``confirmed``; ``streak`` (successive consistent
+    scans including this one, 0 without a detection); ``cosine`` and ``range_error_m``
+    against the previous detection of the bearing (None when there was none)."""
+
+    confirmed: bool
+    streak: int
+    cosine: float | None = None
+    range_error_m: float | None = None
+
+
+@dataclass
+class _Track:
+    streak: int
+    range_m: float
+    stamp: float
+    offsets: np.ndarray  # m, relative to the detection
+    profile: np.ndarray  # smoothed intensities at the offsets (blind zone = 0)
+    point: tuple[float, float] | None  # the detection in the local frame (pose known)
+
+
+def cosine(a: np.ndarray, b: np.ndarray) -> float:
+    """Cosine similarity of two vectors (0 when either is all zeros)."""
+    na, nb = float(np.linalg.norm(a)), float(np.linalg.norm(b))
+    if na == 0.0 or nb == 0.0:
+        return 0.0
+    return float(np.dot(a, b)) / (na * nb)
+
+
+class PersistenceFilter:
+    """Per-bearing streaks of consistent detections (see the module docstring).
+
+    ``mount``: the transducer's (forward, left) position in the boat frame (m), used with
+    poses to predict ranges.
+    """
+
+    def __init__(
+        self, cfg: PersistenceConfig | None = None, mount: tuple[float, float] = (0.0, 0.0)
+    ) -> None:
+        self.cfg = cfg or PersistenceConfig()
+        self.mount = (float(mount[0]), float(mount[1]))
+        self._tracks: dict[int, _Track] = {}
+
+    def reset(self) -> None:
+        """Forget every bearing (e.g. after the device was lost)."""
+        self._tracks.clear()
+
+    def __len__(self) -> int:
+        return len(self._tracks)
+
+    def _local(self, pose: Pose, bearing: float, r: float) -> tuple[float, float]:
+        x, y, yaw = pose
+        bx = self.mount[0] + r * math.cos(bearing)
+        by = self.mount[1] + r * math.sin(bearing)
+        c, s = math.cos(yaw), math.sin(yaw)
+        return x + c * bx - s * by, y + s * bx + c * by
+
+    def _range_from(self, pose: Pose, point: tuple[float, float]) -> float:
+        x, y, yaw = pose
+        c, s = math.cos(yaw), math.sin(yaw)
+        tx, ty = (
+            x + c * self.mount[0] - s * self.mount[1],
+            y + s * self.mount[0] + c * self.mount[1],
+        )
+        return math.hypot(point[0] - tx, point[1] - ty)
+
+    def update(
+        self,
+        key: int,
+        analysis: PingAnalysis,
+        bearing: float,
+        stamp: float,
+        pose: Pose | None = None,
+    ) -> Verdict:
+        """Fold in one ping of head angle ``key`` (gradians) at time ``stamp`` (s).
+
+        ``analysis``: the ping's :func:`services.sonar.detect.detect` result; ``bearing``:
+        its boat-frame angle (rad); ``pose``: the boat's pose at the ping, or None.
+        """
+        det = analysis.detection
+        if det is None:
+            self._tracks.pop(key, None)
+            return Verdict(False, 0)
+        cfg = self.cfg
+        dr = analysis.spacing_m
+        k = max(1, int(round(cfg.window_m / dr)))
+        idx = det.index + np.arange(-k, k + 1)
+        inside = (idx >= 0) & (idx < analysis.n)
+        prof = np.zeros(idx.shape[0])
+        prof[inside] = analysis.smoothed[idx[inside]]
+        prof = np.nan_to_num(prof, nan=0.0)
+        offsets = (idx - det.index) * dr
+        point = self._local(pose, bearing, det.range_m) if pose is not None else None
+
+        prev = self._tracks.get(key)
+        streak, cos, err = 1, None, None
+        if prev is not None and 0.0 <= stamp - prev.stamp <= cfg.max_gap_s:
+            if prev.point is not None and pose is not None:
+                expected = self._range_from(pose, prev.point)
+            else:
+                expected = prev.range_m
+            err = det.range_m - expected
+            if np.array_equal(prev.offsets, offsets):
+                other = prev.profile
+            else:
+                other = np.interp(offsets, prev.offsets, prev.profile, left=0.0, right=0.0)
+            cos = cosine(prof, other)
+            if abs(err) <= cfg.range_tolerance_m and cos > cfg.min_cosine:
+                streak = prev.streak + 1
+        self._tracks[key] = _Track(streak, det.range_m, stamp, offsets, prof, point)
+        return Verdict(streak >= cfg.n_scans, streak, cos, err)

@@ -1,0 +1,69 @@
+"""The sensing chain as real processes on a real router: simulator (camera, Ping360,
+Ping1D, MAVLink) → vehicle bridge (nav/odom), perception (waterline), sonar (obstacles,
+depth) → mapper → map/occupancy.
+
+Scenario ``sonar``: the boat still at ENU (150, 400) facing north in open water, a
+submerged rock (radius 0.5 m) centred at (152.907, 408.587), 8 m from the Ping360 head.
+The camera cannot see it (its top is 0.3 m under water), so only the sonar can put it on
+the map; the water ahead is seen free by both sensors.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from helpers import wait_for
+
+from common.messages import Health, OccupancyGrid
+from sim.stack import SimStack
+
+ROCK = np.array([152.907, 408.587])
+ROCK_R = 0.5
+OCCUPIED = 166  # p >= 0.65 (DESIGN: 0 free .. 255 occupied), the mapper's obstacle level
+FREE = 96  # p < 0.375: seen free (the camera alone, at its clamp, gives p = 0.27)
+
+
+def _cell(g: OccupancyGrid, x: float, y: float) -> tuple[int, int]:
+    return int((y - g.origin_y) // g.resolution), int((x - g.origin_x) // g.resolution)
+
+
+def _value_near(g: OccupancyGrid, x: float, y: float, r_cells: int = 1) -> int:
+    """Largest cell value within r_cells of the cell holding (x, y)."""
+    row, col = _cell(g, x, y)
+    return int(g.prob[row - r_cells : row + r_cells + 1, col - r_cells : col + r_cells + 1].max())
+
+
+def test_submerged_rock_reaches_the_map_through_sonar_and_open_water_is_free() -> None:
+    services = ("vehicle", "perception", "sonar", "mapper")
+    with SimStack("sonar", services=services, time_scale=1.0, camera=True) as st:
+        bus = st.client()
+        grids: list[OccupancyGrid] = []
+        health: dict[str, Health] = {}
+        bus.subscribe(OccupancyGrid.TOPIC, grids.append)
+        for s in services:
+            bus.subscribe(f"health/{s}", lambda m, s=s: health.__setitem__(s, m), msg_type=Health)
+
+        def rock_on_map() -> bool:
+            return bool(grids) and _value_near(grids[-1], *(ROCK - [0, ROCK_R])) >= OCCUPIED
+
+        assert wait_for(rock_on_map, 90.0), (
+            f"rock not on the map ({len(grids)} grids; health "
+            f"{ {k: (v.status, v.message) for k, v in health.items()} })"
+        )
+        assert wait_for(lambda: health.get("perception") and health["perception"].counters, 20.0)
+        g = grids[-1]
+    # Grid geometry: 40 m at 0.5 m, around the boat.
+    assert (g.width, g.height, g.resolution) == (80, 80, 0.5)
+    assert g.origin_x <= 150.0 <= g.origin_x + 40.0 and g.origin_y <= 400.0 <= g.origin_y + 40.0
+    # Ahead of the bow, clear of the rock, inside both sensors' view: free.
+    for x, y in ((150.0, 406.0), (149.0, 412.0), (147.0, 408.0)):
+        row, col = _cell(g, x, y)
+        assert g.prob[row, col] < FREE, ((x, y), int(g.prob[row, col]))
+    # Behind the boat neither sensor looks: unknown.
+    row, col = _cell(g, 150.0, 388.0)
+    assert g.prob[row, col] == OccupancyGrid.UNKNOWN
+    # Occupied cells are only around the rock (within the dilation radius, <= 2 m).
+    rows, cols = np.nonzero(g.prob >= OCCUPIED)
+    xs = g.origin_x + (cols + 0.5) * g.resolution
+    ys = g.origin_y + (rows + 0.5) * g.resolution
+    assert len(xs) > 0
+    assert np.hypot(xs - ROCK[0], ys - ROCK[1]).max() < ROCK_R + 2.0 + 2 * g.resolution

@@ -1,0 +1,239 @@
+"""The mapper node on a memory bus: the test drives time through ``step(t)``, except for the
+live 10 Hz publish-rate test."""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+from helpers import wait_for
+from mapper_geometry import RES, cell, grid_origin, occupied_u8, wall_waterline
+
+from common import clock
+from common.bus import Bus
+from common.config import ConfigError, load
+from common.messages import OccupancyGrid, Odom, SonarDepth, SonarObstacles, Waterline
+from services.mapper.node import MapperConfig, MapperNode
+
+OCC = occupied_u8(0.65)
+
+
+def odom(t: float, x: float, y: float, yaw: float, v: float = 0.0, omega: float = 0.0) -> Odom:
+    return Odom(lat=0, lon=0, x=x, y=y, yaw=yaw, v=v, omega=omega, fix_ok=True, hdop=1.0, stamp=t)
+
+
+class Rig:
+    """A node and a recorder of its grids; publishes inputs and waits for their delivery."""
+
+    def __init__(self, bus: Bus, cfg: MapperConfig | None = None) -> None:
+        self.bus = bus
+        self.node = MapperNode(bus, cfg or MapperConfig())
+        self.grids: list[OccupancyGrid] = []
+        self._sub = bus.subscribe(OccupancyGrid.TOPIC, self.grids.append, latest_only=False)
+
+    def received(self, topic: str) -> int:
+        return next(s.stats.received for s in self.node._subs if s.topic == topic)
+
+    def pub(self, topic: str, msg) -> None:  # noqa: ANN001
+        n = self.received(topic)
+        self.bus.publish(topic, msg)
+        assert wait_for(lambda: self.received(topic) > n, timeout=3.0)
+        time.sleep(0.01)  # the callback runs right after the count
+
+    def step(self, t: float) -> OccupancyGrid | None:
+        n = len(self.grids)
+        g = self.node.step(t)
+        if g is not None:
+            assert wait_for(lambda: len(self.grids) > n, timeout=3.0)
+        return g
+
+    def close(self) -> None:
+        self._sub.close()
+        self.node.stop()
+
+
+@pytest.fixture
+def rig(memory_bus: Bus) -> Iterator[Rig]:
+    r = Rig(memory_bus)
+    yield r
+    r.close()
+
+
+def test_no_odometry_publishes_nothing(rig: Rig) -> None:
+    assert rig.node.step(10.0) is None
+    assert rig.node.status == "degraded" and "odometry" in rig.node.message
+
+
+def test_waterline_placed_with_the_pose_at_its_stamp(rig: Rig) -> None:
+    t0 = 1000.0
+    rig.pub("nav/odom", odom(t0, 0.0, 0.0, 0.0))
+    rig.step(t0 + 0.05)
+    # The boat moves and turns: at t0 + 1 it is at (8, 6) facing 1.2 rad. The waterline's
+    # frame was taken at t0 + 0.5, half-way: (4, 3), 0.6 rad (odometry interpolated).
+    rig.pub("nav/odom", odom(t0 + 1.0, 8.0, 6.0, 1.2))
+    state, pts, enu = wall_waterline((4.0, 3.0, 0.6), wall_x=14.0)
+    rows = np.where(state == 0, 200, -1).astype(np.int32)
+    rig.pub(Waterline.TOPIC, Waterline(rows=rows, state=state, points=pts, stamp=t0 + 0.5))
+    g = rig.step(t0 + 1.1)
+    assert g is not None and rig.grids[-1] == g
+    # The grid is centred on the newest pose, snapped to the cell lattice.
+    assert (g.origin_x, g.origin_y) == grid_origin(8.0, 6.0)
+    assert (g.width, g.height, g.resolution) == (80, 80, RES)
+    origin = (g.origin_x, g.origin_y)
+    n_in = 0
+    for px, py in enu[state == 0]:
+        r, c = cell(origin, px, py)
+        if 0 <= r < 80 and 0 <= c < 80:
+            assert g.prob[r, c] >= OCC
+            n_in += 1
+    assert n_in > 100
+    rows_, cols_ = np.nonzero(g.prob >= OCC)
+    xc = origin[0] + (cols_ + 0.5) * RES
+    assert np.all(np.abs(xc - 14.0) <= 2.5 * RES + 1e-9)  # ±(half cell + halo + dilation)
+    assert rig.node.counters["waterlines"] == 1
+    h = rig.node.health()
+    assert h.counters["perception/waterline.received"] == 1
+
+
+def test_stale_unplaceable_and_malformed_inputs_are_counted(rig: Rig) -> None:
+    t0 = 500.0
+    rig.pub("nav/odom", odom(t0, 0.0, 0.0, 0.0))
+    state = np.zeros(W := 640, np.uint8)
+    pts = np.full((W, 3), np.nan, np.float32)
+    pts[:, 0], pts[:, 1], pts[:, 2] = 10.0, np.linspace(-5, 5, W), 0.0
+    pts[7] = np.nan  # a HIT without a point
+    rows = np.full(W, 200, np.int32)
+    rig.pub(Waterline.TOPIC, Waterline(rows=rows, state=state, points=pts, stamp=t0 - 2.0))
+    rig.pub(Waterline.TOPIC, Waterline(rows=rows, state=state, points=pts, stamp=t0 + 0.0))
+    ping = SonarObstacles(
+        points=np.array([[5.0, 0.0]], np.float32),
+        clear_angles=np.zeros(0, np.float32),
+        clear_range_m=0.0,
+        stamp=t0 + 0.6,  # 0.6 s after the only odometry: beyond the 0.25 s extrapolation
+    )
+    rig.pub(SonarObstacles.TOPIC, ping)
+    g = rig.step(t0 + 0.7)
+    assert g is not None
+    c = rig.node.counters
+    assert c["perception/waterline.stale"] == 1
+    assert c["perception/waterline.malformed"] == 1 and c["waterlines"] == 1
+    assert c["sonar/obstacles.no_pose"] == 1 and "sonar_pings" not in c
+    # Garbage on the wire: counted by the subscription, the node keeps going.
+    rig.bus.publish_raw(Waterline.TOPIC, b"\x93not msgpack of a waterline")
+    assert wait_for(lambda: rig.node.health().counters["perception/waterline.dropped_bad"] == 1)
+    assert rig.step(t0 + 0.8) is not None
+
+
+def test_depth_drives_dilation_when_fresh_and_confident(rig: Rig) -> None:
+    t0 = 50.0
+    rig.pub("nav/odom", odom(t0, 0.0, 0.0, 0.0))
+    pts = np.array([[9.0, 0.0]], np.float32)
+    for _ in range(5):
+        ping = SonarObstacles(
+            points=pts, clear_angles=np.zeros(0, np.float32), clear_range_m=0.0, stamp=t0
+        )
+        rig.pub(SonarObstacles.TOPIC, ping)
+    deep = rig.step(t0 + 0.1)
+    assert rig.node.counters["dilation_cm"] == 50
+    rig.pub(SonarDepth.TOPIC, SonarDepth(depth_m=0.8, confidence=90, stamp=t0 + 0.1))
+    shallow = rig.step(t0 + 0.2)
+    assert rig.node.counters["dilation_cm"] == 150  # 0.5 + 1.0 (2.0 - 0.8) = 1.7 → 3 cells
+    assert (shallow.prob >= OCC).sum() > (deep.prob >= OCC).sum()
+    rig.pub(SonarDepth.TOPIC, SonarDepth(depth_m=0.5, confidence=10, stamp=t0 + 0.3))
+    rig.step(t0 + 0.35)
+    assert rig.node.counters["dilation_cm"] == 50  # not confident: base radius
+    rig.pub(SonarDepth.TOPIC, SonarDepth(depth_m=0.5, confidence=95, stamp=t0 + 0.4))
+    rig.step(t0 + 5.0)
+    assert rig.node.counters["dilation_cm"] == 50  # stale (> 2 s)
+
+
+def test_config_from_toml(tmp_path) -> None:  # noqa: ANN001
+    p = tmp_path / "mapper.toml"
+    p.write_text(
+        "rate_hz = 5.0\n[map]\nresolution_m = 0.25\nsize_m = 20.0\n"
+        "[map.camera]\nhfov_deg = 90.0\n[map.dilation]\nsafe_depth_m = 3.0\n"
+        "[map.sonar.log_odds]\ndecay_per_s = 0.2\n"
+    )
+    cfg = load(MapperConfig, p)
+    assert cfg.rate_hz == 5.0 and cfg.map.resolution_m == 0.25 and cfg.map.size_m == 20.0
+    assert cfg.map.camera.hfov_deg == 90.0 and cfg.map.camera.x_m == 0.2
+    assert cfg.map.dilation.safe_depth_m == 3.0
+    assert cfg.map.sonar.log_odds.decay_per_s == 0.2 and cfg.map.sonar.log_odds.hit == 2.0
+    assert cfg.map.camera.log_odds.hit == 0.85
+    node = MapperNode(Bus.memory("tcfg"), cfg)
+    try:
+        assert node.mapper.grid.n == 80 and node.mapper.grid.resolution == 0.25
+    finally:
+        node.stop()
+        node.bus.close()
+    p.write_text("[map]\nresoluton_m = 0.25\n")
+    with pytest.raises(ConfigError, match="resoluton_m"):
+        load(MapperConfig, p)
+    p.write_text("[map]\nsize_m = 40.3\n")
+    with pytest.raises(ConfigError, match="multiple"):
+        load(MapperConfig, p)
+
+
+def test_publishes_at_10_hz_under_load(memory_bus: Bus) -> None:
+    """The live node fed 640-column waterlines at 5 Hz, sonar pings at 50 Hz and odometry at
+    20 Hz through the memory bus keeps publishing map/occupancy at ≥ 8 Hz."""
+    node = MapperNode(memory_bus, MapperConfig())
+    stamps: list[float] = []
+    sub = memory_bus.subscribe(
+        OccupancyGrid.TOPIC, lambda g: stamps.append(time.monotonic()), latest_only=False
+    )
+    stop = threading.Event()
+    W = 640
+
+    def feed() -> None:
+        k = 0
+        b = -np.arctan((np.arange(W) - 319.5) / 224.07)
+        pts = np.zeros((W, 3), np.float32)
+        pts[:, 0] = 0.2 + 15 * np.cos(b)
+        pts[:, 1] = 15 * np.sin(b)
+        state = np.zeros(W, np.uint8)
+        rows = np.full(W, 200, np.int32)
+        while not stop.is_set():
+            t = clock.now()
+            x, yaw = 0.02 * k, 0.002 * k
+            if k % 2 == 0:
+                memory_bus.publish("nav/odom", odom(t, x, 0.0, yaw, v=1.0))
+            a = (0.05 * k) % (2 * math.pi)
+            memory_bus.publish(
+                SonarObstacles.TOPIC,
+                SonarObstacles(
+                    points=np.array([[8.0 * math.cos(a), 8.0 * math.sin(a)]], np.float32),
+                    clear_angles=np.array([a + 0.5], np.float32),
+                    clear_range_m=20.0,
+                    stamp=t,
+                ),
+            )
+            if k % 10 == 0:
+                memory_bus.publish(
+                    Waterline.TOPIC, Waterline(rows=rows, state=state, points=pts, stamp=t)
+                )
+            k += 1
+            time.sleep(max(0.0, 0.02 - (clock.now() - t)))
+
+    th = threading.Thread(target=feed, daemon=True)
+    node.start()
+    th.start()
+    try:
+        time.sleep(1.0)  # warm-up
+        n0, t0 = len(stamps), time.monotonic()
+        time.sleep(3.0)
+        n1, t1 = len(stamps), time.monotonic()
+        rate = (n1 - n0) / (t1 - t0)
+        assert rate >= 8.0, rate
+        c = node.counters
+        assert c["waterlines"] >= 10 and c["sonar_pings"] >= 100, dict(c)
+        assert node.health().loop_hz >= 8.0
+    finally:
+        stop.set()
+        th.join(timeout=2)
+        node.stop()
+        sub.close()
