@@ -27,6 +27,17 @@ ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_DATA = ROOT.parent / "shared" / "data" / "heron-water"
 
 
+def _size(text: str) -> tuple[int, int]:
+    """``"320x180"`` -> (320, 180) (width, height in pixels)."""
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"size {text!r} is not WxH, e.g. 320x180") from None
+    if w < 64 or h < 64 or w % 4 or h % 4:
+        raise argparse.ArgumentTypeError(f"size {text!r}: width and height >= 64, multiples of 4")
+    return w, h
+
+
 def _train(args: argparse.Namespace, argv: Sequence[str]) -> int:
     from services.perception.train import TrainConfig, train
 
@@ -46,6 +57,8 @@ def _train(args: argparse.Namespace, argv: Sequence[str]) -> int:
         render_per_epoch=args.render_per_epoch,
         max_steps=args.max_steps,
         loss=args.loss,
+        ema=args.ema,
+        input_size=args.input_size,
         progress=not args.no_progress,
         command=shlex.join(["asv", "perception", *argv]),
     )
@@ -137,6 +150,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     t.add_argument("--lr", type=float, default=3e-3)
     t.add_argument("--render-per-epoch", type=int, default=120)
     t.add_argument("--loss", choices=("bce+dice", "bce+lovasz"), default="bce+dice")
+    t.add_argument(
+        "--input-size",
+        type=_size,
+        default=(320, 180),
+        metavar="WxH",
+        help="model input size in pixels (default 320x180)",
+    )
+    t.add_argument(
+        "--ema", type=float, default=0.99, help="weight-average decay per step (0 = off)"
+    )
     t.add_argument("--max-steps", type=int, default=None, help="stop after N steps (smoke)")
     t.add_argument("--no-progress", action="store_true", help="no tqdm bar")
     t.add_argument("-o", "--out", type=Path, default=DEFAULT_WEIGHTS, help="weights file")

@@ -54,6 +54,8 @@ class TrainConfig:
     weight_decay: float = 1e-4
     render_per_epoch: int = 120
     cutmix_p: float = 0.3
+    input_size: tuple[int, int] = (320, 180)  # model input (w, h) px; output stays 640 x 360
+    ema: float = 0.99  # per-step decay of the weight average that is validated and saved; 0 = off
     loss: str = "bce+dice"  # or "bce+lovasz"
     max_steps: int | None = None  # stop after this many optimiser steps (smoke tests)
     progress: bool = True
@@ -112,7 +114,7 @@ def train(cfg: TrainConfig) -> dict:
     rendered: list[Pair] = []
     for d in cfg.render:
         rendered += find_pairs(d)
-    model = EWaSRLite()
+    model = EWaSRLite(input_size=cfg.input_size)
     size = model.input_size
     log(
         f"{len(real_train)} real training frames, {len(rendered)} rendered, "
@@ -142,6 +144,17 @@ def train(cfg: TrainConfig) -> dict:
         final_div_factor=200,
     )
     aug = Augmenter(rng)
+    # An exponential moving average of the weights (and BatchNorm statistics) is what is
+    # validated and saved: it smooths the epoch-to-epoch swings of a small training set.
+    ema = (
+        torch.optim.swa_utils.AveragedModel(
+            model,
+            multi_avg_fn=torch.optim.swa_utils.get_ema_multi_avg_fn(cfg.ema),
+            use_buffers=True,
+        )
+        if cfg.ema > 0
+        else None
+    )
     best: dict | None = None
     best_state = None
     history = []
@@ -172,20 +185,23 @@ def train(cfg: TrainConfig) -> dict:
             loss.backward()
             opt.step()
             sched.step()
+            if ema is not None:
+                ema.update_parameters(model)
             step += 1
             v = float(loss.detach())
             loss_ema = v if math.isnan(loss_ema) else 0.95 * loss_ema + 0.05 * v
             bar.update(1)
             bar.set_postfix(ep=epoch + 1, loss=f"{loss_ema:.3f}", best=_fmt(best))
         model.eval()
-        ev = evaluate(Segmenter(model), val) if val else {"iou_pooled": 0.0, "iou_mean": 0.0}
+        judged = model if ema is None else ema.module.eval()
+        ev = evaluate(Segmenter(judged), val) if val else {"iou_pooled": 0.0, "iou_mean": 0.0}
         score = 0.5 * (ev["iou_pooled"] + ev["iou_mean"])
         history.append(
             {"epoch": epoch + 1, "loss": round(loss_ema, 4), **_short(ev), "score": round(score, 4)}
         )
         if best is None or score > best["score"]:
             best = {"epoch": epoch + 1, "score": score, **_short(ev)}
-            best_state = copy.deepcopy(model.state_dict())
+            best_state = copy.deepcopy(judged.state_dict())
         bar.set_postfix(ep=epoch + 1, loss=f"{loss_ema:.3f}", best=_fmt(best))
         if step >= total:
             break
@@ -193,7 +209,7 @@ def train(cfg: TrainConfig) -> dict:
     train_s = time.perf_counter() - t_start
 
     # Write the best epoch (fp16), reload it strictly and report its own val metrics.
-    final = EWaSRLite()
+    final = EWaSRLite(input_size=cfg.input_size)
     final.load_state_dict(best_state)
     meta = {
         "training_command": cfg.command,
