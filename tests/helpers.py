@@ -105,3 +105,30 @@ def stop_process(proc, timeout: float = 5.0) -> None:  # noqa: ANN001
     except subprocess.TimeoutExpired:
         proc.kill()
         proc.wait()
+
+
+class NodeRig:
+    """A service node under test on a (memory) bus, with recorders of the topics it
+    publishes; a context manager that closes the recorders and stops the node."""
+
+    def __init__(self, bus, node) -> None:  # noqa: ANN001
+        self.bus = bus
+        self.node = node
+        self.subs: list = []
+
+    def record(self, topic: str, **kw) -> list:  # noqa: ANN003
+        """Subscribe ``topic``; returns the list its messages are appended to."""
+        out: list = []
+        self.subs.append(self.bus.subscribe(topic, out.append, **kw))
+        return out
+
+    def close(self) -> None:
+        for s in self.subs:
+            s.close()
+        self.node.stop()
+
+    def __enter__(self):  # noqa: ANN204
+        return self
+
+    def __exit__(self, *exc) -> None:  # noqa: ANN002
+        self.close()

@@ -9,6 +9,7 @@ from collections.abc import Callable, Iterator
 
 import numpy as np
 import pytest
+from helpers import NodeRig
 
 from common.bus import Bus
 from common.messages import ControlCmd, GlobalPath, LocalPath, Odom, Reply, Thrust
@@ -23,18 +24,13 @@ def wait_for(cond: Callable[[], bool], timeout: float = 3.0) -> None:
         time.sleep(0.002)
 
 
-class Rig:
+class Rig(NodeRig):
     """A node plus a recorder of its outputs; publishes inputs and waits for delivery."""
 
     def __init__(self, bus: Bus, cfg: ControllerConfig | None = None) -> None:
-        self.bus = bus
-        self.node = ControllerNode(bus, cfg or ControllerConfig())
-        self.thrust: list[Thrust] = []
-        self.cmd: list[ControlCmd] = []
-        self._subs = [
-            bus.subscribe("control/thrust", self.thrust.append),
-            bus.subscribe("control/cmd", self.cmd.append),
-        ]
+        super().__init__(bus, ControllerNode(bus, cfg or ControllerConfig()))
+        self.thrust: list[Thrust] = self.record("control/thrust")
+        self.cmd: list[ControlCmd] = self.record("control/cmd")
 
     def odom(self, t: float, x=0.0, y=0.0, yaw=0.0, v=0.0) -> None:
         msg = Odom(lat=0, lon=0, x=x, y=y, yaw=yaw, v=v, omega=0, fix_ok=True, hdop=1, stamp=t)
@@ -54,17 +50,11 @@ class Rig:
         wait_for(lambda: len(self.thrust) == n + 1 and len(self.cmd) >= n + 1)
         return self.thrust[-1]
 
-    def close(self) -> None:
-        for s in self._subs:
-            s.close()
-        self.node.stop()
-
 
 @pytest.fixture
 def rig(memory_bus: Bus) -> Iterator[Rig]:
-    r = Rig(memory_bus)
-    yield r
-    r.close()
+    with Rig(memory_bus) as r:
+        yield r
 
 
 EAST = [[0.0, 0.0], [50.0, 0.0]]

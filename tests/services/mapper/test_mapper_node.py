@@ -10,7 +10,7 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from helpers import wait_for
+from helpers import NodeRig, wait_for
 from mapper_geometry import RES, cell, grid_origin, occupied_u8, wall_waterline
 
 from common import clock
@@ -26,14 +26,12 @@ def odom(t: float, x: float, y: float, yaw: float, v: float = 0.0, omega: float 
     return Odom(lat=0, lon=0, x=x, y=y, yaw=yaw, v=v, omega=omega, fix_ok=True, hdop=1.0, stamp=t)
 
 
-class Rig:
+class Rig(NodeRig):
     """A node and a recorder of its grids; publishes inputs and waits for their delivery."""
 
     def __init__(self, bus: Bus, cfg: MapperConfig | None = None) -> None:
-        self.bus = bus
-        self.node = MapperNode(bus, cfg or MapperConfig())
-        self.grids: list[OccupancyGrid] = []
-        self._sub = bus.subscribe(OccupancyGrid.TOPIC, self.grids.append, latest_only=False)
+        super().__init__(bus, MapperNode(bus, cfg or MapperConfig()))
+        self.grids: list[OccupancyGrid] = self.record(OccupancyGrid.TOPIC, latest_only=False)
 
     def received(self, topic: str) -> int:
         return next(s.stats.received for s in self.node._subs if s.topic == topic)
@@ -51,16 +49,11 @@ class Rig:
             assert wait_for(lambda: len(self.grids) > n, timeout=3.0)
         return g
 
-    def close(self) -> None:
-        self._sub.close()
-        self.node.stop()
-
 
 @pytest.fixture
 def rig(memory_bus: Bus) -> Iterator[Rig]:
-    r = Rig(memory_bus)
-    yield r
-    r.close()
+    with Rig(memory_bus) as r:
+        yield r
 
 
 def test_no_odometry_publishes_nothing(rig: Rig) -> None:

@@ -8,7 +8,7 @@ import time
 from collections.abc import Iterator
 
 import pytest
-from helpers import wait_for
+from helpers import NodeRig, wait_for
 from sonar_synthetic import RANGE, open_water, rock
 
 from common.bus import Bus
@@ -86,22 +86,15 @@ class FakePing1D(FakeLink):
         return 4.3, 97
 
 
-class Rig:
+class Rig(NodeRig):
     def __init__(self, bus: Bus, **cfg) -> None:  # noqa: ANN003
-        self.bus = bus
         self.p360, self.p1d = FakePing360(), FakePing1D()
         base = dict(retry_interval_s=0.05, lost_after=3)
-        self.node = SonarNode(bus, SonarConfig(**{**base, **cfg}), self.p360, self.p1d)
-        self.scans: list[SonarScan] = []
-        self.obs: list[SonarObstacles] = []
-        self.depth: list[SonarDepth] = []
-        self.health: list[Health] = []
-        self.subs = [
-            bus.subscribe(SonarScan.TOPIC, self.scans.append, latest_only=False),
-            bus.subscribe(SonarObstacles.TOPIC, self.obs.append),
-            bus.subscribe(SonarDepth.TOPIC, self.depth.append),
-            bus.subscribe("health/sonar", self.health.append, msg_type=Health),
-        ]
+        super().__init__(bus, SonarNode(bus, SonarConfig(**{**base, **cfg}), self.p360, self.p1d))
+        self.scans: list[SonarScan] = self.record(SonarScan.TOPIC, latest_only=False)
+        self.obs: list[SonarObstacles] = self.record(SonarObstacles.TOPIC)
+        self.depth: list[SonarDepth] = self.record(SonarDepth.TOPIC)
+        self.health: list[Health] = self.record("health/sonar", msg_type=Health)
 
     def pings(self, n: int) -> list:
         before = len(self.obs)
@@ -110,17 +103,11 @@ class Rig:
         assert wait_for(lambda: len(self.obs) >= before + published, 5.0)
         return out
 
-    def close(self) -> None:
-        for s in self.subs:
-            s.close()
-        self.node.stop()
-
 
 @pytest.fixture
 def rig(memory_bus: Bus) -> Iterator[Rig]:
-    r = Rig(memory_bus)
-    yield r
-    r.close()
+    with Rig(memory_bus) as r:
+        yield r
 
 
 def test_scans_and_obstacles_per_ping(rig: Rig) -> None:
