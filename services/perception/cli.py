@@ -33,8 +33,8 @@ def _size(text: str) -> tuple[int, int]:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
         raise argparse.ArgumentTypeError(f"size {text!r} is not WxH, e.g. 320x180") from None
-    if w < 64 or h < 64 or w % 4 or h % 4:
-        raise argparse.ArgumentTypeError(f"size {text!r}: width and height >= 64, multiples of 4")
+    if w < 64 or h < 64:
+        raise argparse.ArgumentTypeError(f"size {text!r}: width and height must be >= 64")
     return w, h
 
 
