@@ -158,7 +158,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="model input size in pixels (default 320x180)",
     )
     t.add_argument(
-        "--ema", type=float, default=0.99, help="weight-average decay per step (0 = off)"
+        "--ema", type=float, default=0.0, help="weight-average decay per step, e.g. 0.99 (0 = off)"
     )
     t.add_argument("--max-steps", type=int, default=None, help="stop after N steps (smoke)")
     t.add_argument("--no-progress", action="store_true", help="no tqdm bar")

@@ -10,6 +10,12 @@ model's input resolution; AdamW with a one-cycle cosine schedule. After every ep
 the model is evaluated on the validation block at 640 x 360 and the best (mean of
 pooled and per-image IoU) is written, as fp16 weights + JSON metadata
 (:func:`~services.perception.model.save_weights`). ``torch.set_num_threads(2)``.
+
+Options measured on heron-water 181-225 (2 CPU cores, seed 0): ``ema`` > 0 validates
+and saves an exponential moving average of the weights instead of the raw ones (0.99:
+pooled 0.956 / mean 0.936 vs 0.966 / 0.942 for the committed raw run; smoother, not
+better); ``input_size`` 480 x 270 (pooled 0.955 / mean 0.938, 29 min) instead of
+320 x 180 gave 0.979 vs 0.976 mean IoU on the 42 frames other than 190, 204 and 225.
 """
 
 from __future__ import annotations
@@ -55,7 +61,7 @@ class TrainConfig:
     render_per_epoch: int = 120
     cutmix_p: float = 0.3
     input_size: tuple[int, int] = (320, 180)  # model input (w, h) px; output stays 640 x 360
-    ema: float = 0.99  # per-step decay of the weight average that is validated and saved; 0 = off
+    ema: float = 0.0  # per-step decay of a weight average validated and saved instead; 0 = off
     loss: str = "bce+dice"  # or "bce+lovasz"
     max_steps: int | None = None  # stop after this many optimiser steps (smoke tests)
     progress: bool = True

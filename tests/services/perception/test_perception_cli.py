@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from services.perception.cli import main
-from services.perception.model import load_weights, metadata_path
+from services.perception.model import WeightsError, load_weights, metadata_path
 
 
 def _frame(i: int) -> tuple[np.ndarray, np.ndarray]:
@@ -83,3 +83,25 @@ def test_train_one_step(heron, tmp_path, capsys) -> None:
     assert meta["steps"] == 1 and meta["val_block"] == [2, 2]
     assert meta["training_command"].startswith("asv perception train")
     assert set(meta["data_hash"]) >= {"heron_train", "heron_val"}
+
+
+def test_train_ema_at_another_input_size(heron, tmp_path, capsys) -> None:
+    out = tmp_path / "w" / "small.pt"
+    argv = ["train", "--data", str(heron), "--val-from", "2", "--val-to", "2"]
+    argv += ["--epochs", "1", "--max-steps", "2", "--batch-size", "2", "--no-progress"]
+    argv += ["--ema", "0.9", "--input-size", "160x96", "-o", str(out)]
+    assert main(argv) == 0
+    capsys.readouterr()
+    model = load_weights(out)
+    assert model.input_size == (160, 96)
+    # Loading with the default size is refused, naming the size.
+    with pytest.raises(WeightsError, match="input size"):
+        load_weights(out, input_size=(320, 180))
+
+
+@pytest.mark.parametrize("size", ["320", "10x10", "axb"])
+def test_train_refuses_a_bad_input_size(size, capsys) -> None:
+    with pytest.raises(SystemExit) as e:
+        main(["train", "--input-size", size])
+    assert e.value.code == 2
+    assert "size" in capsys.readouterr().err
