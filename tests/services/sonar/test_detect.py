@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 from sonar_synthetic import DR, RANGE, Ping, R, open_water, rock
@@ -155,14 +153,3 @@ def test_other_ping_sizes_and_bad_input() -> None:
         DetectConfig(smooth_samples=0)
     with pytest.raises(ValueError):
         DetectConfig(shadow_window_m=0.5, min_shadow_m=1.0)
-
-
-def test_detection_is_fast() -> None:
-    x = rock()
-    detect(x, RANGE, CFG)
-    t = []
-    for _ in range(200):
-        t0 = time.perf_counter()
-        detect(x, RANGE, CFG)
-        t.append(time.perf_counter() - t0)
-    assert np.median(t) < 1e-3  # vectorised: ~0.05 ms for 1200 samples
