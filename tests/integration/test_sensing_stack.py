@@ -6,15 +6,24 @@ Scenario ``sonar``: the boat still at ENU (150, 400) facing north in open water,
 submerged rock (radius 0.5 m) centred at (152.907, 408.587), 8 m from the Ping360 head.
 The camera cannot see it (its top is 0.3 m under water), so only the sonar can put it on
 the map; the water ahead is seen free by both sensors.
+
+Scenario ``shore``: the boat still about 17 m from the shore and facing it; only the
+camera (rendered frames → the learnt segmentation → waterline → projection) sees it. The
+map is compared with the simulator's true land mask.
 """
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
-from helpers import wait_for
+from helpers import ROOT, wait_for
+from scipy.ndimage import distance_transform_edt
 
 from common.messages import Health, OccupancyGrid
+from sim.scenario import load_scenario
 from sim.stack import SimStack
+from sim.world import build_world
 
 ROCK = np.array([152.907, 408.587])
 ROCK_R = 0.5
@@ -67,3 +76,40 @@ def test_submerged_rock_reaches_the_map_through_sonar_and_open_water_is_free() -
     ys = g.origin_y + (rows + 0.5) * g.resolution
     assert len(xs) > 0
     assert np.hypot(xs - ROCK[0], ys - ROCK[1]).max() < ROCK_R + 2.0 + 2 * g.resolution
+
+
+def _cell_centres(g: OccupancyGrid) -> tuple[np.ndarray, np.ndarray]:
+    return np.meshgrid(
+        g.origin_x + (np.arange(g.width) + 0.5) * g.resolution,
+        g.origin_y + (np.arange(g.height) + 0.5) * g.resolution,
+    )
+
+
+def test_the_shore_seen_by_the_camera_lands_on_the_true_shore() -> None:
+    scenario = ROOT / "sim" / "scenarios" / "shore.toml"
+    world = build_world(load_scenario(scenario))
+    with SimStack("shore", services=("vehicle", "perception", "mapper"), camera=True) as st:
+        bus = st.client()
+        grids: list[OccupancyGrid] = []
+        bus.subscribe(OccupancyGrid.TOPIC, grids.append)
+
+        def shore_mapped() -> bool:
+            return bool(grids) and int((grids[-1].prob >= OCCUPIED).sum()) >= 150
+
+        assert wait_for(shore_mapped, 60.0), f"{len(grids)} grids, too few occupied cells"
+        time.sleep(5.0)  # a few more frames into the grid
+        g = grids[-1]
+    x, y = _cell_centres(g)
+    water = world.is_water(x.ravel(), y.ravel()).reshape(x.shape)
+    to_land = distance_transform_edt(water) * g.resolution  # m from each cell to true land
+    occupied, free = g.prob >= OCCUPIED, g.prob < FREE
+    d = to_land[occupied]
+    print(
+        f"shore: {occupied.sum()} occupied cells, distance to land p50 "
+        f"{np.percentile(d, 50):.2f} p90 {np.percentile(d, 90):.2f} m; {free.sum()} free"
+    )
+    # Obstacle cells hug the true shore: stereo depth at 17 m has sigma ~1 m, plus the
+    # 3x3 hit block and the 0.5 m dilation.
+    assert np.percentile(d, 50) <= 1.0 and np.percentile(d, 90) <= 3.0
+    # Nothing the camera called free is land, and there is free water in front.
+    assert free.sum() > 300 and not np.any(free & ~water)
