@@ -15,7 +15,8 @@ Options measured on heron-water 181-225 (2 CPU cores, seed 0): ``ema`` > 0 valid
 and saves an exponential moving average of the weights instead of the raw ones (0.99:
 pooled 0.956 / mean 0.936 vs 0.966 / 0.942 for the committed raw run; smoother, not
 better); ``input_size`` 480 x 270 (pooled 0.955 / mean 0.938, 29 min) instead of
-320 x 180 gave 0.979 vs 0.976 mean IoU on the 42 frames other than 190, 204 and 225.
+320 x 180 gave 0.979 vs 0.976 mean IoU on the 42 frames other than 190, 204 and 225;
+``loss`` "bce+lovasz" (best epoch pooled 0.969 / mean 0.943, last epochs 0.958 / 0.935).
 """
 
 from __future__ import annotations
