@@ -142,10 +142,11 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument(
         "--duration",
         type=float,
-        default=5.0,
+        default=15.0,
         help="seconds the stack runs before the status table is printed",
     )
     demo.add_argument("--out", default="out", help="folder for the demo's files (default out/)")
+    demo.add_argument("--stack", default=None, help="stack file (default: the bundled sim.toml)")
     return ap
 
 
@@ -188,8 +189,9 @@ def cmd_up(args: argparse.Namespace) -> int:
 
 def cmd_demo(args: argparse.Namespace) -> int:
     """The main job so far: the offline pipeline on the bundled example lake (probability
-    raster → graph → exact policy → pictures, ``mission.demo``), then the bundled local
-    stack for a few seconds and ``asv status``."""
+    raster → graph → exact policy → pictures, ``mission.demo``), then the bundled simulator
+    stack (``stacks/sim.toml``: router, simulator, vehicle bridge, controller, perception,
+    sonar, mapper) for ``--duration`` seconds, ``asv status`` and a map snapshot."""
     import time
 
     from common import bustools
@@ -208,11 +210,12 @@ def cmd_demo(args: argparse.Namespace) -> int:
         print(f"asv demo: offline pipeline failed: {e}", file=sys.stderr)
         return 2
     print_summary(res)
+    stack = load_stack(Path(args.stack) if args.stack else STACKS / "sim.toml")
     print(
-        f"== 2/2 onboard: the bundled local stack for {args.duration:g} s, then asv status",
+        f"== 2/2 onboard: the simulator stack for {args.duration:g} s, then asv status "
+        f"and {out / 'map.png'}",
         flush=True,
     )
-    stack = load_stack(STACKS / "local.toml")
     sup = Supervisor(stack)
     sup.start()
     try:
@@ -223,7 +226,17 @@ def cmd_demo(args: argparse.Namespace) -> int:
         with Bus(
             BusConfig(mode="client", connect=[stack.stack.router], vehicle=stack.stack.vehicle)
         ) as bus:
-            return bustools.status(bus, once=2.5)
+            rc = bustools.status(bus, once=2.5)
+            if any(p.run == "mapper" for p in stack.process):
+                from services.mapper.cli import NoGrid, snapshot, summary
+
+                try:
+                    snap = snapshot(bus, out / "map.png", timeout=5.0)
+                    print(summary(snap, out / "map.png"))
+                except NoGrid as e:
+                    print(f"asv demo: {e}", file=sys.stderr)
+                    rc = rc or 1
+            return rc
     finally:
         sup.stop()
 

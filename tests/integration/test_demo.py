@@ -1,0 +1,31 @@
+"""``asv demo`` end to end (what ``make demo`` runs): the offline pipeline on the example
+lake, then the bundled simulator stack (``common/stacks/sim.toml``: fixed loopback ports
+7447, 14550, 12345, 12346) with every onboard service built so far, the status table and
+a map snapshot."""
+
+from __future__ import annotations
+
+import cv2
+from helpers import run_asv
+
+ONBOARD = ("sim", "vehicle", "perception", "sonar", "mapper")
+
+
+def test_asv_demo_plans_runs_the_sim_stack_and_maps(tmp_path) -> None:  # noqa: ANN001
+    out = tmp_path / "out"
+    r = run_asv("demo", "--duration", "10", "--out", str(out), timeout=240.0)
+    assert r.returncode == 0, r.stderr[-2000:]
+    for f in ("example-lake.graph.json", "example-lake.policy.json", "example-lake.policy.png"):
+        assert (out / f).stat().st_size > 0, f
+    rows = {
+        line.split("│")[1].strip(): line.split("│")[2].strip()
+        for line in r.stdout.splitlines()
+        if line.startswith("│") and line.split("│")[1].strip()
+    }
+    for name in ONBOARD:
+        assert rows.get(name) == "ok", (name, rows)
+    # The controller has no planner to follow yet: it holds, and says so.
+    assert rows.get("controller") == "degraded" and "local" in r.stdout
+    img = cv2.imread(str(out / "map.png"))
+    assert img is not None and img.shape[0] > 100 and img.shape[1] > 100
+    assert "wrote " in r.stdout and "free cells" in r.stdout
