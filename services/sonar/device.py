@@ -28,6 +28,7 @@ chooses it (8000 x range / c us, at least 2.5 sample periods, clamped to 5..500 
 
 from __future__ import annotations
 
+import abc
 import contextlib
 import io
 import logging
@@ -163,7 +164,7 @@ def _connect(dev: Ping360 | Ping1D, url: DeviceUrl) -> None:
             log.debug("brping: %s", out.getvalue().strip())
 
 
-class _Link:
+class _Link(abc.ABC):
     """Shared open/close/request logic of the two devices."""
 
     device_type = 0
@@ -176,8 +177,9 @@ class _Link:
         self.counters: dict[str, int] = {"malformed": 0, "stale": 0, "bad": 0}
         self._parser_errors = 0
 
-    def _new(self) -> Ping360 | Ping1D:  # pragma: no cover - overridden
-        raise NotImplementedError
+    @abc.abstractmethod
+    def _new(self) -> Ping360 | Ping1D:
+        """A fresh, unconnected brping device object."""
 
     def _identify(self, dev: Ping360 | Ping1D, timeout_s: float):  # noqa: ANN202
         """The device's reply carrying ``device_type`` (None on a timeout)."""
@@ -214,10 +216,8 @@ class _Link:
     def close(self) -> None:
         dev, self.dev = self.dev, None
         if dev is not None and dev.iodev is not None:
-            try:
+            with contextlib.suppress(OSError):  # closing a dead link
                 dev.iodev.close()
-            except OSError:
-                pass
 
     def _call(self, fn):  # noqa: ANN001, ANN202 - brping calls that may hit a dead link
         """``fn()``; an I/O error raises DeviceError, anything else brping might raise on

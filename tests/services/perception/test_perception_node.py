@@ -196,14 +196,9 @@ def test_config_sections_and_entry_point(tmp_path) -> None:
 
 
 def test_real_model_on_a_rendered_frame(memory_bus: Bus, camera, frame) -> None:
-    try:
-        from services.perception.model import DEFAULT_WEIGHTS
-        from services.perception.segment import Segmenter
-    except ImportError as e:
-        pytest.skip(f"segmentation model not importable: {e}")
-    if not DEFAULT_WEIGHTS.is_file():
-        pytest.skip(f"segmentation weights absent: {DEFAULT_WEIGHTS}")
-    seg = Segmenter.load()
+    from services.perception.segment import Segmenter
+
+    seg = Segmenter.load()  # the committed weights: missing ones are a failure, not a skip
     pred = seg.predict(cv2.imdecode(np.frombuffer(camera.encode(frame.left), np.uint8), 1))
     iou = (pred & frame.water).sum() / max(1, (pred | frame.water).sum())
     r = Rig(memory_bus, seg)
