@@ -51,6 +51,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from common.geo import body_to_enu
 from services.mapper.fusion import DilationConfig, dilation_radius_m, encode, fuse, logit
 from services.mapper.grid import RollingGrid
 from services.mapper.poses import Pose
@@ -210,9 +211,9 @@ class ScanStats(NamedTuple):
     cells_occupied: int
 
 
-def _to_enu(pose: Pose, fx: np.ndarray, fy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    c, s = math.cos(pose.yaw), math.sin(pose.yaw)
-    return pose.x + c * fx - s * fy, pose.y + s * fx + c * fy
+def _to_enu(pose: Pose, flu: np.ndarray) -> np.ndarray:
+    """Boat-frame points (n×2 FLU m) → ENU (n×2 m) at ``pose``."""
+    return body_to_enu(np.reshape(flu, (-1, 2)), pose.x, pose.y, pose.yaw)
 
 
 class Mapper:
@@ -285,9 +286,8 @@ class Mapper:
         b = self.bearings(state.shape[0])[free]
         ex = np.concatenate((pts[hit, 0], cam.x_m + cam.max_range_m * np.cos(b)))
         ey = np.concatenate((pts[hit, 1], cam.y_m + cam.max_range_m * np.sin(b)))
-        ex, ey = _to_enu(pose, ex, ey)
-        ox, oy = _to_enu(pose, np.float64(cam.x_m), np.float64(cam.y_m))
-        ends = np.column_stack((ex, ey))
+        ends = _to_enu(pose, np.column_stack((ex, ey)))
+        ox, oy = _to_enu(pose, (cam.x_m, cam.y_m))[0]
         nh = int(np.count_nonzero(hit))
         cf, co = self._scan(CAMERA, (float(ox), float(oy)), ends, ends[:nh])
         return ScanStats(
@@ -314,8 +314,7 @@ class Mapper:
         finite = np.isfinite(pts).all(axis=1)
         rng = np.hypot(pts[:, 0] - son.x_m, pts[:, 1] - son.y_m)
         use = finite & (rng <= son.max_range_m)
-        px, py = _to_enu(pose, pts[use, 0], pts[use, 1])
-        hits = np.column_stack((px, py))
+        hits = _to_enu(pose, pts[use])
         ang = np.asarray(clear_angles, np.float64).ravel()
         ang = ang[np.isfinite(ang)]
         r = min(float(clear_range_m), son.max_range_m)
@@ -324,11 +323,11 @@ class Mapper:
             half = math.radians(son.beam_width_deg) / 2.0
             spread = np.linspace(-half, half, son.beam_rays) if son.beam_rays > 1 else [0.0]
             a = (ang[:, None] + np.asarray(spread)[None, :]).ravel()
-            ex, ey = _to_enu(pose, son.x_m + r * np.cos(a), son.y_m + r * np.sin(a))
-            ends = np.column_stack((ex, ey))
+            flu = np.column_stack((son.x_m + r * np.cos(a), son.y_m + r * np.sin(a)))
+            ends = _to_enu(pose, flu)
         else:
             ends = np.zeros((0, 2))
-        sx, sy = _to_enu(pose, np.float64(son.x_m), np.float64(son.y_m))
+        sx, sy = _to_enu(pose, (son.x_m, son.y_m))[0]
         cf, co = self._scan(SONAR, (float(sx), float(sy)), ends, hits, son.blind_range_m)
         return ScanStats(
             hits=int(hits.shape[0]),

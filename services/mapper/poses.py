@@ -14,6 +14,8 @@ import bisect
 import math
 from typing import NamedTuple
 
+from common.geo import wrap_angle
+
 
 class Pose(NamedTuple):
     """A boat pose: ENU metres, yaw rad (ENU, CCW from east)."""
@@ -30,10 +32,6 @@ class _Sample(NamedTuple):
     yaw: float
     v: float
     omega: float
-
-
-def _wrap(a: float) -> float:
-    return math.atan2(math.sin(a), math.cos(a))
 
 
 class PoseBuffer:
@@ -84,12 +82,12 @@ class PoseBuffer:
             return Pose(
                 s.x + s.v * dt * math.cos(yaw_mid),
                 s.y + s.v * dt * math.sin(yaw_mid),
-                _wrap(s.yaw + s.omega * dt),
+                wrap_angle(s.yaw + s.omega * dt),
             )
         if i == 0:
             s = self._s[0]
             return Pose(s.x, s.y, s.yaw) if s.t - t <= self.tolerance_s else None
         a, b = self._s[i - 1], self._s[i]
         f = (t - a.t) / (b.t - a.t)
-        dyaw = _wrap(b.yaw - a.yaw)
-        return Pose(a.x + f * (b.x - a.x), a.y + f * (b.y - a.y), _wrap(a.yaw + f * dyaw))
+        dyaw = wrap_angle(b.yaw - a.yaw)
+        return Pose(a.x + f * (b.x - a.x), a.y + f * (b.y - a.y), wrap_angle(a.yaw + f * dyaw))

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from common.geo import body_to_enu
 from services.sonar.detect import PingAnalysis
 
 Pose = tuple[float, float, float]  # x, y (m), yaw (rad, CCW) in any fixed local frame
@@ -111,19 +112,13 @@ class PersistenceFilter:
         return len(self._tracks)
 
     def _local(self, pose: Pose, bearing: float, r: float) -> tuple[float, float]:
-        x, y, yaw = pose
         bx = self.mount[0] + r * math.cos(bearing)
         by = self.mount[1] + r * math.sin(bearing)
-        c, s = math.cos(yaw), math.sin(yaw)
-        return x + c * bx - s * by, y + s * bx + c * by
+        px, py = body_to_enu((bx, by), *pose)[0]
+        return float(px), float(py)
 
     def _range_from(self, pose: Pose, point: tuple[float, float]) -> float:
-        x, y, yaw = pose
-        c, s = math.cos(yaw), math.sin(yaw)
-        tx, ty = (
-            x + c * self.mount[0] - s * self.mount[1],
-            y + s * self.mount[0] + c * self.mount[1],
-        )
+        tx, ty = body_to_enu(self.mount, *pose)[0]
         return math.hypot(point[0] - tx, point[1] - ty)
 
     def update(
