@@ -4,13 +4,17 @@
                          [--epochs E] [--seed S] [-o WEIGHTS]
     asv perception eval --images DIR [--masks DIR] [--from N --to M] [--weights W] [--json]
     asv perception export [--weights W] -o model.onnx
+    asv perception audit [--data DIR] [--val-from N --val-to M] [--weights W]
+                         [-o audit.json] [--sheet audit.png]
 
 ``eval`` pairs images and masks by stem after stripping ``left_`` / ``mask_`` (so both
 heron-water's ``images/NNN.jpg`` + ``masks/NNN.png`` and a render directory's
 ``left_NNNN.png`` + ``mask_NNNN.png`` work) and reports water IoU at 640 x 360: ``n``,
 ``iou_mean`` (per image), ``iou_pooled`` (over all pixels) and ``fps``. ``export`` writes
 an ONNX graph (opset 17, fixed input (1, 3, 180, 320) RGB in [0, 1], output water
-probability (1, 1, 360, 640)).
+probability (1, 1, 360, 640)). ``audit`` runs the model over the heron-water frames
+outside the validation block and flags the masks that contradict it
+(:mod:`services.perception.audit`); its JSON is what ``train --exclude`` takes.
 """
 
 from __future__ import annotations
@@ -38,6 +42,27 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
+def _frames(text: str) -> list[int]:
+    """``"7-9,34"`` -> [7, 8, 9, 34]; a path to a label-audit JSON -> its ``exclude`` list."""
+    p = Path(text)
+    if text.endswith(".json"):
+        try:
+            return sorted(int(n) for n in json.loads(p.read_text())["exclude"])
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            raise argparse.ArgumentTypeError(f"{text}: not a label-audit file ({e})") from None
+    out: set[int] = set()
+    for part in filter(None, (t.strip() for t in text.split(","))):
+        try:
+            lo, _, hi = part.partition("-")
+            a, b = int(lo), int(hi or lo)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"frames {text!r}: {part!r} is not N or N-M") from None
+        if b < a:
+            raise argparse.ArgumentTypeError(f"frames {text!r}: range {part!r} runs backwards")
+        out.update(range(a, b + 1))
+    return sorted(out)
+
+
 def _train(args: argparse.Namespace, argv: Sequence[str]) -> int:
     from services.perception.train import TrainConfig, train
 
@@ -59,6 +84,9 @@ def _train(args: argparse.Namespace, argv: Sequence[str]) -> int:
         loss=args.loss,
         ema=args.ema,
         input_size=args.input_size,
+        exclude=args.exclude,
+        hard_per_epoch=args.hard_per_epoch,
+        threads=args.threads,
         progress=not args.no_progress,
         command=shlex.join(["asv", "perception", *argv]),
     )
@@ -126,6 +154,33 @@ def export_onnx(weights: Path, out: Path, opset: int = 17) -> Path:
     return out
 
 
+def _audit(args: argparse.Namespace) -> int:
+    from services.perception.audit import AuditConfig, audit, contact_sheet, write_report
+    from services.perception.segment import Segmenter
+    from services.perception.train import split_heron
+
+    pairs, _ = split_heron(args.data, args.val_from, args.val_to)
+    cfg = AuditConfig(max_error=args.max_error)
+    audits, preds = audit(Segmenter.load(args.weights), pairs, cfg, progress=not args.no_progress)
+    info = {
+        "weights": str(args.weights),
+        "data": str(args.data),
+        "val_block": [args.val_from, args.val_to],
+    }
+    write_report(args.out, audits, cfg, info)
+    flagged = [a for a in audits if a.flagged]
+    for a in flagged:
+        print(f"frame {a.num:>4}: " + "; ".join(a.reasons))
+    print(f"{len(flagged)} of {len(audits)} training frames flagged; wrote {args.out}")
+    if args.sheet is not None:
+        import cv2
+
+        args.sheet.parent.mkdir(parents=True, exist_ok=True)
+        cv2.imwrite(str(args.sheet), contact_sheet(audits, pairs, preds))
+        print(f"wrote {args.sheet}")
+    return 0
+
+
 def _export(args: argparse.Namespace) -> int:
     out = export_onnx(args.weights, args.out, args.opset)
     print(f"wrote {out}")
@@ -160,6 +215,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     t.add_argument(
         "--ema", type=float, default=0.0, help="weight-average decay per step, e.g. 0.99 (0 = off)"
     )
+    t.add_argument(
+        "--exclude",
+        type=_frames,
+        default=[],
+        metavar="FRAMES",
+        help="heron-water frames to leave out: a list like 7-9,34 or an audit JSON file",
+    )
+    t.add_argument(
+        "--hard-per-epoch",
+        type=int,
+        default=0,
+        metavar="N",
+        help="extra real-frame visits per epoch, drawn in proportion to their loss (0 = off)",
+    )
+    t.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
     t.add_argument("--max-steps", type=int, default=None, help="stop after N steps (smoke)")
     t.add_argument("--no-progress", action="store_true", help="no tqdm bar")
     t.add_argument("-o", "--out", type=Path, default=DEFAULT_WEIGHTS, help="weights file")
@@ -178,6 +248,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     x.add_argument("--opset", type=int, default=17)
     x.add_argument("-o", "--out", type=Path, required=True)
 
+    a = sub.add_parser("audit", help="flag training masks that contradict the model")
+    a.add_argument("--data", type=Path, default=DEFAULT_DATA, help="heron-water directory")
+    a.add_argument("--val-from", type=int, default=181, help="first validation frame (skipped)")
+    a.add_argument("--val-to", type=int, default=225, help="last validation frame (skipped)")
+    a.add_argument("--weights", type=Path, default=DEFAULT_WEIGHTS)
+    a.add_argument("--max-error", type=float, default=0.10, help="gross-disagreement fraction")
+    a.add_argument("--no-progress", action="store_true", help="no tqdm bar")
+    a.add_argument("-o", "--out", type=Path, default=Path("label-audit.json"))
+    a.add_argument("--sheet", type=Path, default=None, help="PNG of the flagged frames")
+
     args = ap.parse_args(argv)
     from services.perception.model import WeightsError
 
@@ -186,8 +266,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _train(args, argv)
         if args.cmd == "eval":
             return _eval(args)
+        if args.cmd == "audit":
+            return _audit(args)
         return _export(args)
-    except (WeightsError, FileNotFoundError) as err:
+    except (WeightsError, FileNotFoundError, ValueError) as err:
         print(f"asv perception {args.cmd}: {err}", file=sys.stderr)
         return 2
 

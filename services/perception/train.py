@@ -26,6 +26,7 @@ import math
 import platform
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -64,6 +65,9 @@ class TrainConfig:
     input_size: tuple[int, int] = (320, 180)  # model input (w, h) px; output stays 640 x 360
     ema: float = 0.0  # per-step decay of a weight average validated and saved instead; 0 = off
     loss: str = "bce+dice"  # or "bce+lovasz"
+    hard_per_epoch: int = 0  # extra real-frame visits per epoch, drawn by running loss
+    exclude: list[int] = field(default_factory=list)  # heron-water frames left out (label audit)
+    threads: int = 2  # torch intra-op threads
     max_steps: int | None = None  # stop after this many optimiser steps (smoke tests)
     progress: bool = True
     command: str = ""
@@ -73,18 +77,27 @@ def log(msg: str) -> None:
     print(f"[perception.train] {msg}", file=sys.stderr, flush=True)
 
 
-def loss_fn(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """BCE + (1 - soft dice of water), dice per image then averaged."""
-    bce = F.binary_cross_entropy_with_logits(logits, target)
+def sample_losses(
+    logits: torch.Tensor, target: torch.Tensor, kind: str = "bce+dice"
+) -> torch.Tensor:
+    """Per-image loss (N,): BCE (mean over pixels) + 1 - soft dice, or + Lovasz hinge.
+
+    The batch loss is their mean (for BCE, the same as BCE over the whole batch).
+    """
+    bce = F.binary_cross_entropy_with_logits(logits, target, reduction="none").mean(dim=(1, 2, 3))
+    if kind == "bce+lovasz":
+        return bce + lovasz_hinge(logits, target)
+    if kind != "bce+dice":
+        raise ValueError(f"unknown loss {kind!r} (bce+dice or bce+lovasz)")
     p = torch.sigmoid(logits)
     inter = (p * target).sum(dim=(1, 2, 3))
     denom = p.sum(dim=(1, 2, 3)) + target.sum(dim=(1, 2, 3))
     dice = (2 * inter + 1.0) / (denom + 1.0)
-    return bce + (1 - dice).mean()
+    return bce + (1 - dice)
 
 
 def lovasz_hinge(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """Lovasz hinge (Berman et al. 2018): a convex surrogate of 1 - IoU, per image."""
+    """Lovasz hinge (Berman et al. 2018): a convex surrogate of 1 - IoU, per image (N,)."""
     losses = []
     for lg, t in zip(logits.flatten(1), (target > 0.5).float().flatten(1), strict=True):
         signs = 2.0 * t - 1.0
@@ -96,26 +109,61 @@ def lovasz_hinge(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         jac = 1.0 - inter / union
         grad = torch.cat([jac[:1], jac[1:] - jac[:-1]])
         losses.append(torch.dot(F.relu(errors_sorted), grad))
-    return torch.stack(losses).mean()
+    return torch.stack(losses)
 
 
-def split_heron(data: Path, val_from: int, val_to: int) -> tuple[list[Pair], list[Pair]]:
-    """(train = frames outside [val_from, val_to], validation = frames inside)."""
+def epoch_order(
+    rng: np.random.Generator,
+    frame_loss: np.ndarray,
+    n_rendered: int,
+    n_render: int,
+    n_hard: int = 0,
+) -> list[int]:
+    """One epoch's sample indices, shuffled: real frames are ``0 .. n_real - 1``.
+
+    Every real frame once (``n_real = len(frame_loss)``), ``n_hard`` more real-frame
+    visits drawn with replacement in proportion to ``frame_loss`` (hard-example mining
+    at the frame level, cf. Shrivastava et al., "Training Region-based Object Detectors
+    with Online Hard Example Mining", CVPR 2016), and ``n_render`` of the ``n_rendered``
+    rendered frames (indices from ``n_real``) without replacement.
+    """
+    n_real = len(frame_loss)
+    order = list(rng.permutation(n_real))
+    if n_hard and n_real:
+        w = frame_loss / frame_loss.sum()
+        order += list(rng.choice(n_real, n_hard, replace=True, p=w))
+    if n_render:
+        order += list(n_real + rng.choice(n_rendered, n_render, replace=False))
+    return [int(order[i]) for i in rng.permutation(len(order))]
+
+
+def split_heron(
+    data: Path, val_from: int, val_to: int, exclude: Sequence[int] = ()
+) -> tuple[list[Pair], list[Pair]]:
+    """(train = frames outside [val_from, val_to] and not in ``exclude``, validation).
+
+    Raises ValueError if ``exclude`` names a validation frame: the validation block is
+    fixed up front and never curated.
+    """
     pairs = find_pairs(data)
     val = [p for p in pairs if p.num is not None and val_from <= p.num <= val_to]
-    train = [p for p in pairs if p not in val]
+    bad = sorted(n for n in exclude if val_from <= n <= val_to)
+    if bad:
+        raise ValueError(f"frames {bad} are in the validation block {val_from}-{val_to}")
+    skip = set(exclude)
+    train = [p for p in pairs if p not in val and p.num not in skip]
     return train, val
 
 
 def train(cfg: TrainConfig) -> dict:
     """Train, write the best-validation weights to ``cfg.out``; returns the metadata."""
-    torch.set_num_threads(2)
+    torch.set_num_threads(cfg.threads)
     cv2.setNumThreads(1)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     t_start = time.perf_counter()
 
-    real_train, val = split_heron(cfg.data, cfg.val_from, cfg.val_to)
+    real_train, val = split_heron(cfg.data, cfg.val_from, cfg.val_to, cfg.exclude)
     if not real_train:
         raise FileNotFoundError(f"no training frames outside [{cfg.val_from}, {cfg.val_to}]")
     rendered: list[Pair] = []
@@ -133,7 +181,8 @@ def train(cfg: TrainConfig) -> dict:
     imgs, masks = r_imgs + s_imgs, r_masks + s_masks
     n_real = len(r_imgs)
     n_render = min(cfg.render_per_epoch, len(s_imgs))
-    per_epoch = n_real + n_render
+    n_hard = cfg.hard_per_epoch if n_real else 0
+    per_epoch = n_real + n_hard + n_render
     steps_per_epoch = math.ceil(per_epoch / cfg.batch_size)
     total = cfg.epochs * steps_per_epoch
     if cfg.max_steps is not None:
@@ -162,6 +211,7 @@ def train(cfg: TrainConfig) -> dict:
         if cfg.ema > 0
         else None
     )
+    frame_loss = np.ones(n_real)  # running per-frame loss (hard-example mining)
     best: dict | None = None
     best_state = None
     history = []
@@ -169,10 +219,7 @@ def train(cfg: TrainConfig) -> dict:
     loss_ema = float("nan")
     bar = tqdm(total=total, desc="train", unit="step", file=sys.stderr, disable=not cfg.progress)
     for epoch in range(cfg.epochs):
-        order = list(rng.permutation(n_real))
-        if n_render:
-            order += list(n_real + rng.choice(len(s_imgs), n_render, replace=False))
-        order = [order[i] for i in rng.permutation(len(order))]
+        order = epoch_order(rng, frame_loss, len(s_imgs), n_render, n_hard)
         model.train()
         for b in range(steps_per_epoch):
             if step >= total:
@@ -184,10 +231,11 @@ def train(cfg: TrainConfig) -> dict:
             x, y = cutmix(x, y, rng, cfg.cutmix_p)
             x = x.contiguous(memory_format=torch.channels_last)
             logits = model(x, out_size=y.shape[-2:])
-            if cfg.loss == "bce+lovasz":
-                loss = F.binary_cross_entropy_with_logits(logits, y) + lovasz_hinge(logits, y)
-            else:
-                loss = loss_fn(logits, y)
+            per = sample_losses(logits, y, cfg.loss)
+            loss = per.mean()
+            for k, v in zip(idx, per.detach().tolist(), strict=True):
+                if k < n_real:
+                    frame_loss[k] = 0.5 * frame_loss[k] + 0.5 * v
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -229,6 +277,7 @@ def train(cfg: TrainConfig) -> dict:
         "train_data": {
             "heron_water": str(cfg.data),
             "heron_train_frames": len(real_train),
+            "heron_excluded": sorted(cfg.exclude),
             "render_dirs": [str(d) for d in cfg.render],
             "render_frames": len(rendered),
             "render_per_epoch": n_render,
@@ -242,7 +291,7 @@ def train(cfg: TrainConfig) -> dict:
         "settings": {
             k: (str(v) if isinstance(v, Path) else v)
             for k, v in asdict(cfg).items()
-            if k not in ("data", "out", "render", "command", "progress")
+            if k not in ("data", "out", "render", "command", "progress", "exclude")
         },
         "torch": torch.__version__,
         "machine": platform.machine(),
