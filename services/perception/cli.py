@@ -1,7 +1,8 @@
 """``asv perception ...``: the water-segmentation model's offline tools.
 
     asv perception train [--data DIR] [--render DIR ...] [--val-from N --val-to M]
-                         [--epochs E] [--seed S] [-o WEIGHTS]
+                         [--epochs E] [--seed S] [--exclude FRAMES|AUDIT.json]
+                         [--hard-per-epoch N] [-o WEIGHTS]
     asv perception eval --images DIR [--masks DIR] [--from N --to M] [--weights W] [--json]
     asv perception export [--weights W] -o model.onnx
     asv perception audit [--data DIR] [--val-from N --val-to M] [--weights W]
@@ -20,6 +21,7 @@ outside the validation block and flags the masks that contradict it
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import shlex
 import sys
@@ -164,6 +166,7 @@ def _audit(args: argparse.Namespace) -> int:
     audits, preds = audit(Segmenter.load(args.weights), pairs, cfg, progress=not args.no_progress)
     info = {
         "weights": str(args.weights),
+        "weights_sha256": hashlib.sha256(args.weights.read_bytes()).hexdigest()[:16],
         "data": str(args.data),
         "val_block": [args.val_from, args.val_to],
     }

@@ -1,22 +1,34 @@
 """Training of the water-segmentation model (``asv perception train``).
 
 Data: heron-water frames outside the validation block (the block is fixed up front,
-default 181-225: the last 45 frames in capture order, as in ``bench/quickseg.py``) plus
-any ``asv sim render`` directories (``--render DIR``, with their true masks). Each epoch
-visits every real training frame once plus ``render_per_epoch`` rendered frames drawn
-at random. Samples are augmented (:class:`~services.perception.dataset.Augmenter`) and
-CutMix-ed (p = 0.3) per batch; loss is BCE + soft dice of the water class at the
-model's input resolution; AdamW with a one-cycle cosine schedule. After every epoch
-the model is evaluated on the validation block at 640 x 360 and the best (mean of
-pooled and per-image IoU) is written, as fp16 weights + JSON metadata
-(:func:`~services.perception.model.save_weights`). ``torch.set_num_threads(2)``.
+default 181-225: the last 45 frames in capture order, as in ``bench/quickseg.py``) less
+``exclude`` (frames whose masks the label audit flagged, :mod:`services.perception.audit`;
+a validation frame is refused) plus any ``asv sim render`` directories (``--render DIR``,
+with their true masks). Each epoch visits every real training frame once, plus
+``hard_per_epoch`` more real-frame visits drawn in proportion to each frame's running
+loss (:func:`epoch_order`), plus ``render_per_epoch`` rendered frames drawn at random.
+Samples are augmented (:class:`~services.perception.dataset.Augmenter`) and CutMix-ed
+(p = 0.3) per batch; loss is per image BCE + soft dice of the water class at the model's
+input resolution (:func:`sample_losses`), averaged; AdamW with a one-cycle cosine
+schedule. After every epoch the model is evaluated on the validation block at 640 x 360
+and the best (mean of pooled and per-image IoU) is written, as fp16 weights + JSON
+metadata (:func:`~services.perception.model.save_weights`). ``torch.set_num_threads``
+(``threads``, 2; two trainings side by side at 1 thread each ran 6x slower, not 2x).
 
-Options measured on heron-water 181-225 (2 CPU cores, seed 0): ``ema`` > 0 validates
-and saves an exponential moving average of the weights instead of the raw ones (0.99:
-pooled 0.956 / mean 0.936 vs 0.966 / 0.942 for the committed raw run; smoother, not
-better); ``input_size`` 480 x 270 (pooled 0.955 / mean 0.938, 29 min) instead of
-320 x 180 gave 0.979 vs 0.976 mean IoU on the 42 frames other than 190, 204 and 225;
-``loss`` "bce+lovasz" (best epoch pooled 0.969 / mean 0.943, last epochs 0.958 / 0.935).
+Runs on heron-water 181-225 (2 CPU cores; pooled / per-image mean IoU at the best
+epoch, then averaged over the last 30 epochs):
+
+================================================  ===============  ===============
+recipe (90 epochs, 60 rendered frames per epoch)  best epoch       last 30 epochs
+================================================  ===============  ===============
+all 180 frames, BCE + dice (previous weights)     0.966 / 0.942    0.950 / 0.935
+all 180, ``ema`` 0.99                             0.956 / 0.936
+all 180, ``input_size`` 480 x 270, ema 0.99       0.955 / 0.938
+all 180, ``loss`` "bce+lovasz"                    0.969 / 0.943
+``exclude`` the 12 audited frames                 0.976 / 0.950    0.974 / 0.945
+exclude + ``hard_per_epoch`` 36 (committed)       0.978 / 0.965    0.977 / 0.960
+the same, seed 1                                  0.978 / 0.966    0.977 / 0.957
+================================================  ===============  ===============
 """
 
 from __future__ import annotations
