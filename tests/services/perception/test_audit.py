@@ -7,6 +7,7 @@ import json
 import cv2
 import numpy as np
 import pytest
+from pond_frames import write_heron
 
 from services.perception.audit import AuditConfig, audit_masks, contact_sheet, overlay
 from services.perception.cli import _frames, main
@@ -105,22 +106,8 @@ def test_bad_frame_lists(text) -> None:
 
 
 def _heron(root, n: int):
-    (root / "images").mkdir(parents=True)
-    (root / "masks").mkdir()
-    rng = np.random.default_rng(0)
-    for i in range(1, n + 1):
-        img = np.zeros((360, 640, 3), np.uint8)
-        img[:150] = (230, 200, 170)
-        img[150:190] = (40, 100, 40)
-        img[190:] = (110, 80, 50)
-        img = np.clip(img + rng.normal(0, 8, img.shape), 0, 255).astype(np.uint8)
-        m = np.zeros((360, 640), np.uint8)
-        m[190:] = 255
-        if i == 3:
-            m[:] = 0  # a frame whose water went unlabelled
-        cv2.imwrite(str(root / "images" / f"{i:03d}.jpg"), img)
-        cv2.imwrite(str(root / "masks" / f"{i:03d}.png"), m)
-    return root
+    # Frame 3's water went unlabelled.
+    return write_heron(root, range(1, n + 1), unlabelled=(3,), shore=150, waterline=190)
 
 
 def test_split_excludes_and_protects_the_validation_block(tmp_path) -> None:

@@ -5,35 +5,16 @@ from __future__ import annotations
 import json
 
 import cv2
-import numpy as np
 import pytest
+from pond_frames import pond_frame, write_heron
 
 from services.perception.cli import main
 from services.perception.model import WeightsError, load_weights, metadata_path
 
 
-def _frame(i: int) -> tuple[np.ndarray, np.ndarray]:
-    rng = np.random.default_rng(i)
-    img = np.zeros((360, 640, 3), np.uint8)
-    img[:120] = (230, 200, 170)
-    img[120:180] = (40, 100, 40)
-    img[180:] = (110, 80, 50)
-    img = np.clip(img + rng.normal(0, 8, img.shape), 0, 255).astype(np.uint8)
-    mask = np.zeros((360, 640), np.uint8)
-    mask[180:] = 255
-    return img, mask
-
-
 @pytest.fixture
 def heron(tmp_path):
-    d = tmp_path / "heron"
-    (d / "images").mkdir(parents=True)
-    (d / "masks").mkdir()
-    for i in (1, 2):
-        img, m = _frame(i)
-        cv2.imwrite(str(d / "images" / f"{i:03d}.jpg"), img)
-        cv2.imwrite(str(d / "masks" / f"{i:03d}.png"), m)
-    return d
+    return write_heron(tmp_path / "heron", (1, 2))
 
 
 def test_eval_heron_layout(heron, capsys) -> None:
@@ -54,7 +35,7 @@ def test_eval_render_layout(tmp_path, capsys) -> None:
     d = tmp_path / "render"
     d.mkdir()
     for i in (0, 1):
-        img, m = _frame(i)
+        img, m = pond_frame(i)
         cv2.imwrite(str(d / f"left_{i:04d}.png"), img)
         cv2.imwrite(str(d / f"right_{i:04d}.png"), img)
         cv2.imwrite(str(d / f"mask_{i:04d}.png"), m)
