@@ -64,7 +64,8 @@ def available() -> list[str]:
     return [n for n in ("router", "sim", *SERVICES) if entry_point(n) is not None]
 
 
-def _bus_args(ap: argparse.ArgumentParser) -> None:
+def bus_args(ap: argparse.ArgumentParser) -> None:
+    """``--vehicle`` and ``--connect`` (repeatable) of a tool that joins the bus as a client."""
     ap.add_argument("--vehicle", default="", help="vehicle id (default $ASV_VEHICLE or heron)")
     ap.add_argument(
         "--connect",
@@ -75,7 +76,8 @@ def _bus_args(ap: argparse.ArgumentParser) -> None:
     )
 
 
-def _open_bus(args: argparse.Namespace):  # noqa: ANN202 - returns common.bus.Bus
+def open_bus(args: argparse.Namespace):  # noqa: ANN201 - returns common.bus.Bus
+    """A client :class:`~common.bus.Bus` from :func:`bus_args` options."""
     from common.bus import Bus, BusConfig
 
     return Bus(BusConfig(mode="client", connect=args.connect or [], vehicle=args.vehicle))
@@ -108,7 +110,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     st = sub.add_parser("status", help="live table of health/*")
-    _bus_args(st)
+    bus_args(st)
     st.add_argument(
         "--once",
         type=float,
@@ -135,7 +137,7 @@ def build_parser() -> argparse.ArgumentParser:
     tpub.add_argument("--rate", type=float, default=0.0)
     tpub.add_argument("--count", type=int, default=1)
     for p in (tl, te, th, tpub):
-        _bus_args(p)
+        bus_args(p)
 
     sub.add_parser("mission", help="offline mission planning: solve, bench (asv mission -h)")
     demo = sub.add_parser("demo", help="the main job on embedded defaults")
@@ -262,7 +264,7 @@ def main(argv: list[str] | None = None) -> int:
     from common.bus import BusError
 
     try:
-        bus = _open_bus(args)
+        bus = open_bus(args)
     except BusError as e:
         print(f"asv: {e}", file=sys.stderr)
         return 1

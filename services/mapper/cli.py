@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from common.cli import bus_args, open_bus
 from common.messages import GlobalPath, LocalPath, Message, OccupancyGrid, Odom
 
 USAGE = "usage: asv map snapshot [-o map.png] [--timeout S] (see asv map snapshot --help)"
@@ -183,13 +184,7 @@ def _parser() -> argparse.ArgumentParser:
     sp.add_argument(
         "--settle", type=float, default=1.5, help="then wait up to this for odom/paths (s)"
     )
-    sp.add_argument("--vehicle", default="", help="vehicle id (default $ASV_VEHICLE or heron)")
-    sp.add_argument(
-        "--connect",
-        action="append",
-        default=None,
-        help="Zenoh endpoint (repeatable; default $ASV_ZENOH_CONNECT or tcp/127.0.0.1:7447)",
-    )
+    bus_args(sp)
     return ap
 
 
@@ -199,10 +194,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(USAGE, file=sys.stderr)
         return 2
     args = _parser().parse_args(args_in)
-    from common.bus import Bus, BusConfig, BusError
+    from common.bus import BusError
 
     try:
-        bus = Bus(BusConfig(mode="client", connect=args.connect or [], vehicle=args.vehicle))
+        bus = open_bus(args)
     except BusError as e:
         print(f"asv map snapshot: {e}", file=sys.stderr)
         return 1
