@@ -24,6 +24,14 @@ class ConfigError(ValueError):
     """A configuration file or value was refused; the text says which key and why."""
 
 
+def require_positive(obj: object, names: typing.Iterable[str], prefix: str = "") -> None:
+    """Raise :class:`ConfigError` naming the first attribute of ``obj`` in ``names`` not > 0."""
+    for k in names:
+        v = getattr(obj, k)
+        if not v > 0:
+            raise ConfigError(f"{prefix}{k} must be > 0, got {v}")
+
+
 def _merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
     out = dict(base)
     for k, v in extra.items():

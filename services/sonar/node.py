@@ -47,6 +47,7 @@ from typing import Any
 
 from common import clock
 from common.bus import Bus
+from common.config import require_positive
 from common.messages import Odom, SonarDepth, SonarObstacles, SonarScan
 from common.service import Service, ServiceConfig, run_service, service_argparser
 from services.sonar.angles import Sweep, sector_angles
@@ -121,16 +122,17 @@ class SonarConfig(ServiceConfig):
             self.speed_of_sound,
         )
         sector_angles(self.sector_deg, self.step_deg, self.sector_centre_deg)
-        for k in (
-            "reply_timeout_s",
-            "retry_interval_s",
-            "max_ping_hz",
-            "depth_hz",
-            "ping1d_timeout_s",
-            "odom_max_age_s",
-        ):
-            if not getattr(self, k) > 0:
-                raise ValueError(f"{k} must be > 0, got {getattr(self, k)}")
+        require_positive(
+            self,
+            (
+                "reply_timeout_s",
+                "retry_interval_s",
+                "max_ping_hz",
+                "depth_hz",
+                "ping1d_timeout_s",
+                "odom_max_age_s",
+            ),
+        )
         if self.lost_after < 1:
             raise ValueError(f"lost_after must be >= 1, got {self.lost_after}")
         if self.ping1d_mount_depth_m < 0:

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from common.config import require_positive
 from common.geo import body_to_enu
 from services.sonar.detect import PingAnalysis
 
@@ -55,9 +56,7 @@ class PersistenceConfig:
             raise ValueError(f"persistence.n_scans must be >= 1, got {self.n_scans}")
         if not -1.0 <= self.min_cosine < 1.0:
             raise ValueError(f"persistence.min_cosine must be in [-1, 1), got {self.min_cosine}")
-        for k in ("range_tolerance_m", "window_m", "max_gap_s"):
-            if not getattr(self, k) > 0:
-                raise ValueError(f"persistence.{k} must be > 0, got {getattr(self, k)}")
+        require_positive(self, ("range_tolerance_m", "window_m", "max_gap_s"), "persistence.")
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,7 @@ import threading
 from dataclasses import dataclass
 
 from common import clock
-from common.config import ConfigError
+from common.config import ConfigError, require_positive
 from common.geo import Origin
 from common.messages import MissionOrigin, Odom, Reply, Thrust, VehicleCommand, VehicleStatus
 from common.service import Service, ServiceConfig, run_service, service_argparser
@@ -80,17 +80,18 @@ class VehicleNode(Service):
             raise ConfigError(f"url: {e}") from e
         if cfg.pilot_steer_type not in (0, 3):
             raise ConfigError("pilot_steer_type: must be 0 or 3")
-        for k in (
-            "heartbeat_hz",
-            "status_hz",
-            "rc_hz",
-            "link_timeout_s",
-            "thrust_timeout_s",
-            "command_timeout_s",
-            "command_resend_s",
-        ):
-            if not getattr(cfg, k) > 0:
-                raise ConfigError(f"{k}: must be > 0")
+        require_positive(
+            cfg,
+            (
+                "heartbeat_hz",
+                "status_hz",
+                "rc_hz",
+                "link_timeout_s",
+                "thrust_timeout_s",
+                "command_timeout_s",
+                "command_resend_s",
+            ),
+        )
         self.link = MavLink(
             cfg.url,
             target_system=cfg.target_system,
