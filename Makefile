@@ -6,7 +6,7 @@ PY     := $(VENV)/bin/python
 TORCH_PIN ?= torch==2.13.0
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test bench lint venv clean
+.PHONY: demo test test-stress bench lint venv clean
 
 venv: $(STAMP)
 
@@ -22,6 +22,10 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest -q
+
+# The suite beside a CPU burner on every core: the verdict must not change.
+test-stress: $(STAMP)
+	$(PY) tests/stress.py -- $(PY) -m pytest -q
 
 bench: $(STAMP)
 	@for b in bench/*.py; do echo "== $$b" >&2; $(PY) $$b || exit 1; done

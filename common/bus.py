@@ -19,6 +19,17 @@ that several nodes under test share. Keys live under ``asv/<vehicle>/``.
   answering a ``Reply`` {ok, error}.
 - ``latest(topic)``: the latest-value cache of every subscribed topic.
 - ``stats()``: per-topic counters (received, dropped_bad, published, ...).
+
+Start order (any): a client ``Bus`` opens whether its router is up or not.
+When the router does not answer, ``Bus()`` returns at once and a background
+thread retries the connection (0.1 s, doubling to 1 s), logging "waiting for
+router ENDPOINT"; subscriptions, queryables and publishers declared meanwhile
+are declared on the session when it opens, and ``publish`` drops (counted as
+``unconnected``) until then. After the first connection, Zenoh's own client
+reconnects to a restarted router and re-declares everything (``connect/retry``
+below). ``connected()`` / ``wait_connected(timeout)`` / ``link_text()`` tell
+where the link stands; ``wait_matching(topic)`` waits until a subscriber of a
+topic is reachable.
 """
 
 from __future__ import annotations
@@ -92,6 +103,13 @@ def zenoh_config(cfg: BusConfig) -> zenoh.Config:
     zc.insert_json5("connect/endpoints", json.dumps(cfg.connect))
     zc.insert_json5("listen/endpoints", json.dumps(cfg.listen))
     zc.insert_json5("scouting/multicast/enabled", json.dumps(cfg.multicast_scouting))
+    # One quick attempt per open (the Bus retries in the background, see the module
+    # docstring); after a lost link Zenoh retries every 0.1 s, doubling to 1 s.
+    zc.insert_json5("connect/timeout_ms", json.dumps({"client": 0, "peer": -1, "router": -1}))
+    zc.insert_json5(
+        "connect/retry",
+        json.dumps({"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}),
+    )
     if not cfg.multicast_scouting:
         zc.insert_json5(
             "scouting/gossip/enabled", json.dumps(cfg.mode != "peer" or bool(cfg.connect))
@@ -108,6 +126,7 @@ class TopicStats:
     published: int = 0
     superseded: int = 0
     callback_errors: int = 0
+    unconnected: int = 0
 
     def add(self, other: TopicStats) -> None:
         for k, v in vars(other).items():
@@ -183,7 +202,12 @@ class Subscription:
         self._closed = False
         self._thread = threading.Thread(target=self._run, name=f"sub:{topic}", daemon=True)
         self._thread.start()
-        self._sub = bus._session.declare_subscriber(bus.key(topic), self._on_sample)
+        self._sub: Any = None
+        bus._when_open(self._declare)
+
+    def _declare(self, session: zenoh.Session) -> None:
+        if not self._closed:
+            self._sub = session.declare_subscriber(self.bus.key(self.topic), self._on_sample)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         """Zenoh's thread: hand the raw sample to the worker. Never raises."""
@@ -244,17 +268,26 @@ class Subscription:
 
     def close(self) -> None:
         """Undeclare the subscriber and stop the worker (pending samples are dropped)."""
-        if self._closed:
-            return
-        try:
-            self._sub.undeclare()
-        except Exception:  # noqa: BLE001 - the session may already be closed
-            pass
-        with self._cv:
-            self._closed = True
-            self._cv.notify_all()
+        with self.bus._open_lock:  # not while a deferred _declare runs
+            if self._closed:
+                return
+            with self._cv:
+                self._closed = True
+                self._cv.notify_all()
+            sub, self._sub = self._sub, None
+        if sub is not None:
+            try:
+                sub.undeclare()
+            except Exception:  # noqa: BLE001 - the session may already be closed
+                pass
         if threading.current_thread() is not self._thread:
             self._thread.join(timeout=2.0)
+
+
+def _short(e: BaseException) -> str:
+    """The first line of a Zenoh error, without its source location."""
+    text = str(e).splitlines()[0] if str(e) else type(e).__name__
+    return text.split(" at /")[0].strip()
 
 
 def _arity(fn: Callable[..., Any]) -> int:
@@ -275,17 +308,129 @@ class Bus:
         self.config = (config or BusConfig()).resolved()
         self.vehicle = self.config.vehicle
         self._prefix = f"{ROOT}/{self.vehicle}/"
-        try:
-            self._session = zenoh.open(zenoh_config(self.config))
-        except Exception as e:  # zenoh raises ZError with the endpoint problem
-            raise BusError(f"cannot open Zenoh session ({self.config}): {e}") from e
         self._lock = threading.Lock()
+        self._open_lock = threading.RLock()  # guards _session and _on_open
+        self._session: zenoh.Session | None = None
+        self._on_open: list[Callable[[zenoh.Session], None]] = []
+        self._opened = threading.Event()
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._subs: list[Subscription] = []
         self._queryables: list[Any] = []
         self._stats: dict[str, TopicStats] = collections.defaultdict(TopicStats)
         self._cache: dict[str, Message] = {}
         self._closed = False
+        self._stop = threading.Event()
+        self._connector: threading.Thread | None = None
+        self._t_created = time.monotonic()
+        try:
+            session = zenoh.open(zenoh_config(self.config))
+        except Exception as e:  # zenoh raises ZError with the endpoint problem
+            if self.config.mode != "client" or "nable to connect" not in str(e):
+                raise BusError(f"cannot open Zenoh session ({self.config}): {e}") from e
+            log.warning("waiting for router %s (%s)", self.router_text(), _short(e))
+            self._connector = threading.Thread(
+                target=self._connect_loop, name="bus:connect", daemon=True
+            )
+            self._connector.start()
+        else:
+            self._attach(session)
+
+    def router_text(self) -> str:
+        """The router endpoint(s) this bus connects to, for messages."""
+        return ", ".join(self.config.connect) or "(none)"
+
+    def _attach(self, session: zenoh.Session) -> None:
+        """Adopt an open session and declare everything asked for before it opened."""
+        with self._open_lock:
+            if self._closed:
+                session.close()
+                return
+            self._session = session
+            pending, self._on_open = self._on_open, []
+            for fn in pending:
+                try:
+                    fn(session)
+                except Exception:  # noqa: BLE001 - one bad declaration must not stop the rest
+                    log.exception("deferred declaration failed")
+            self._opened.set()
+
+    def _connect_loop(self) -> None:
+        """Background retry of a client session until the router answers (or close)."""
+        delay, last_log = 0.1, time.monotonic()
+        while not self._stop.wait(delay):
+            try:
+                session = zenoh.open(zenoh_config(self.config))
+            except Exception as e:  # noqa: BLE001 - keep trying until closed
+                if time.monotonic() - last_log >= 10.0:
+                    last_log = time.monotonic()
+                    log.warning(
+                        "still waiting for router %s after %.0f s (%s)",
+                        self.router_text(),
+                        last_log - self._t_created,
+                        _short(e),
+                    )
+                delay = min(1.0, delay * 2)
+                continue
+            log.info(
+                "connected to router %s after %.1f s",
+                self.router_text(),
+                time.monotonic() - self._t_created,
+            )
+            self._attach(session)
+            return
+
+    def _when_open(self, fn: Callable[[zenoh.Session], None]) -> None:
+        """Run ``fn(session)`` now if the session is open, else as soon as it opens."""
+        with self._open_lock:
+            if self._session is not None:
+                fn(self._session)
+            else:
+                self._on_open.append(fn)
+
+    # -- link state ----------------------------------------------------------
+    def connected(self) -> bool:
+        """True when the session is open and (client mode) linked to a router."""
+        session = self._session
+        if session is None or self._closed:
+            return False
+        if self.config.mode != "client":
+            return True
+        try:
+            return any(True for _ in session.info.routers_zid())
+        except Exception:  # noqa: BLE001 - a closing session
+            return False
+
+    def link_text(self) -> str:
+        """ "" when connected, else what the link waits for (``waiting for router EP``)."""
+        return "" if self.connected() else f"waiting for router {self.router_text()}"
+
+    def wait_connected(self, timeout: float) -> bool:
+        """Block until ``connected()`` or ``timeout`` wall seconds; returns ``connected()``."""
+        t_end = time.monotonic() + timeout
+        if not self._opened.wait(timeout):
+            return False
+        while not self.connected():
+            left = t_end - time.monotonic()
+            if left <= 0 or self._stop.wait(min(0.05, left)):
+                return self.connected()
+        return True
+
+    def require_connected(self, timeout: float) -> None:
+        """``wait_connected`` or raise ``BusError`` naming the unreachable router."""
+        if not self.wait_connected(timeout):
+            raise BusError(f"router {self.router_text()} unreachable after {timeout:g} s")
+
+    def wait_matching(self, topic: str, timeout: float, qos: str = "reliable") -> bool:
+        """Block until a subscriber of ``topic`` is reachable (Zenoh matching status)."""
+        t_end = time.monotonic() + timeout
+        if not self.wait_connected(timeout):
+            return False
+        pub = self.publisher_for(topic, qos)
+        while not pub.matching_status.matching:
+            left = t_end - time.monotonic()
+            if left <= 0 or self._stop.wait(min(0.02, left)):
+                return bool(pub.matching_status.matching)
+        return True
 
     @classmethod
     def memory(cls, vehicle: str | None = None) -> Bus:
@@ -324,15 +469,27 @@ class Bus:
             raise BusError("bus is closed")
 
     def publisher_for(self, topic: str, qos: str) -> zenoh.Publisher:
-        """The cached Zenoh publisher of a topic with the QoS of its message type."""
+        """The cached Zenoh publisher of a topic with the QoS of its message type.
+
+        Raises ``BusError`` while the session is not open yet (no router so far)."""
         pub = self._publishers.get(topic)
         if pub is None:
             with self._lock:
                 pub = self._publishers.get(topic)
                 if pub is None:
-                    pub = self._session.declare_publisher(self.key(topic), **_qos(qos))
+                    session = self._session
+                    if session is None:
+                        raise BusError(f"not connected: {self.link_text()}")
+                    pub = session.declare_publisher(self.key(topic), **_qos(qos))
                     self._publishers[topic] = pub
         return pub
+
+    def _put(self, topic: str, payload: bytes, qos: str) -> None:
+        if self._session is None:  # no router yet: nobody could receive it
+            self._count(topic, "unconnected")
+            return
+        self.publisher_for(topic, qos).put(payload)
+        self._count(topic, "published")
 
     def publish(self, topic: str, msg: Message) -> None:
         """Encode ``msg`` (validating it) and put it on ``topic``.
@@ -345,15 +502,12 @@ class Bus:
         expected = messages.type_for_topic(topic)
         if expected is not None and not isinstance(msg, expected):
             raise BusError(f"{topic} carries {expected.__name__}, not {type(msg).__name__}")
-        payload = msg.encode()
-        self.publisher_for(topic, type(msg).QOS).put(payload)
-        self._count(topic, "published")
+        self._put(topic, msg.encode(), type(msg).QOS)
 
     def publish_raw(self, topic: str, payload: bytes, qos: str = "reliable") -> None:
         """Put raw bytes on a topic (for tools and fault-injection tests)."""
         self._check_open()
-        self.publisher_for(topic, qos).put(payload)
-        self._count(topic, "published")
+        self._put(topic, payload, qos)
 
     def subscribe(
         self,
@@ -428,9 +582,10 @@ class Bus:
             except Exception as e:  # noqa: BLE001
                 log.warning("could not reply on %s: %s", topic, e)
 
-        q = self._session.declare_queryable(self.key(topic), on_query)
-        self._queryables.append(q)
-        return q
+        def declare(session: zenoh.Session) -> None:
+            self._queryables.append(session.declare_queryable(self.key(topic), on_query))
+
+        self._when_open(declare)
 
     def query(self, topic: str, request: Message, timeout: float = 2.0) -> Reply:
         """Send ``request`` to the queryable on ``topic``; the first reply, or an error Reply."""
@@ -438,8 +593,12 @@ class Bus:
         expected = messages.type_for_topic(topic)
         if expected is not None and not isinstance(request, expected):
             raise BusError(f"{topic} takes {expected.__name__}, not {type(request).__name__}")
+        session = self._session
+        if session is None:
+            self._count(topic, "unconnected")
+            return Reply(ok=False, error=f"no reply on {topic}: {self.link_text()}")
         self._count(topic, "published")
-        replies = self._session.get(
+        replies = session.get(
             self.key(topic),
             payload=request.encode(),
             timeout=timeout,
@@ -458,6 +617,8 @@ class Bus:
     # -- discovery ------------------------------------------------------------
     def peers(self) -> Iterator[str]:
         """Zenoh ids of the routers and peers this session is connected to."""
+        if self._session is None:
+            return
         info = self._session.info
         yield from (str(z) for z in info.routers_zid())
         yield from (str(z) for z in info.peers_zid())
@@ -465,9 +626,12 @@ class Bus:
     # -- lifecycle -----------------------------------------------------------
     def close(self) -> None:
         """Stop every subscription and close the session (idempotent)."""
-        if self._closed:
-            return
-        self._closed = True
+        with self._open_lock:
+            if self._closed:
+                return
+            self._closed = True
+            session = self._session
+        self._stop.set()
         for s in self._subs:
             s.close()
         for q in self._queryables:
@@ -475,10 +639,13 @@ class Bus:
                 q.undeclare()
             except Exception:  # noqa: BLE001
                 pass
-        try:
-            self._session.close()
-        except Exception:  # noqa: BLE001
-            pass
+        if session is not None:
+            try:
+                session.close()
+            except Exception:  # noqa: BLE001
+                pass
+        if self._connector is not None and self._connector is not threading.current_thread():
+            self._connector.join(timeout=5.0)
 
     def __enter__(self) -> Bus:
         return self

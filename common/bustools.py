@@ -262,10 +262,25 @@ def topic_hz(bus: Bus, topic: str, window: float = 5.0, duration: float | None =
     return 0
 
 
-def topic_pub(bus: Bus, topic: str, fields_json: str, rate: float = 0.0, count: int = 1) -> int:
-    """Publish a message built from JSON fields, ``count`` times at ``rate`` Hz."""
+def topic_pub(
+    bus: Bus,
+    topic: str,
+    fields_json: str,
+    rate: float = 0.0,
+    count: int = 1,
+    match_timeout: float = 2.0,
+) -> int:
+    """Publish a message built from JSON fields, ``count`` times at ``rate`` Hz.
+
+    Waits (up to ``match_timeout`` s) until a subscriber of the topic is reachable, so
+    the first message is not sent into the void; closing the bus flushes the last."""
     msg = parse_pub_fields(topic, fields_json)
-    time.sleep(0.3)  # let the session find its peers before the first put
+    if not bus.wait_matching(topic, match_timeout, type(msg).QOS):
+        print(
+            f"asv topic pub: no subscriber of {topic} within {match_timeout:g} s; "
+            "publishing anyway",
+            file=sys.stderr,
+        )
     r = clock.Rate(rate) if rate > 0 else None
     for i in range(count):
         if i:
@@ -273,5 +288,4 @@ def topic_pub(bus: Bus, topic: str, fields_json: str, rate: float = 0.0, count: 
         bus.publish(topic, msg)
         if r is not None and i + 1 < count:
             r.sleep()
-    time.sleep(0.2)
     return 0

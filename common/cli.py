@@ -74,13 +74,27 @@ def bus_args(ap: argparse.ArgumentParser) -> None:
         help="Zenoh endpoint (repeatable; default $ASV_ZENOH_CONNECT or the local "
         "router tcp/127.0.0.1:7447)",
     )
+    ap.add_argument(
+        "--wait",
+        type=float,
+        default=5.0,
+        metavar="S",
+        help="wait up to S seconds for the router, then say it is unreachable (exit 2)",
+    )
 
 
 def open_bus(args: argparse.Namespace):  # noqa: ANN201 - returns common.bus.Bus
-    """A client :class:`~common.bus.Bus` from :func:`bus_args` options."""
-    from common.bus import Bus, BusConfig
+    """A client :class:`~common.bus.Bus` from :func:`bus_args` options, connected to its
+    router within ``--wait`` seconds; ``BusError`` naming the router otherwise."""
+    from common.bus import Bus, BusConfig, BusError
 
-    return Bus(BusConfig(mode="client", connect=args.connect or [], vehicle=args.vehicle))
+    bus = Bus(BusConfig(mode="client", connect=args.connect or [], vehicle=args.vehicle))
+    try:
+        bus.require_connected(args.wait)
+    except BusError:
+        bus.close()
+        raise
+    return bus
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -136,6 +150,13 @@ def build_parser() -> argparse.ArgumentParser:
     tpub.add_argument("fields", help='JSON object, e.g. \'{"left": 0.2, "right": 0.2}\'')
     tpub.add_argument("--rate", type=float, default=0.0)
     tpub.add_argument("--count", type=int, default=1)
+    tpub.add_argument(
+        "--match-wait",
+        type=float,
+        default=2.0,
+        metavar="S",
+        help="wait up to S seconds for a subscriber of the topic before the first message",
+    )
     for p in (tl, te, th, tpub):
         bus_args(p)
 
@@ -193,13 +214,18 @@ def cmd_demo(args: argparse.Namespace) -> int:
     """The main job so far: the offline pipeline on the bundled example lake (probability
     raster → graph → exact policy → pictures, ``mission.demo``), then the bundled simulator
     stack (``stacks/sim.toml``: router, simulator, vehicle bridge, controller, perception,
-    sonar, mapper) for ``--duration`` seconds, ``asv status`` and a map snapshot."""
+    sonar, mapper) for ``--duration`` seconds, ``asv status`` and a map snapshot.
+
+    The stack runs on free loopback ports with a random vehicle id (so the demo runs
+    beside ``asv up --sim`` or another demo); ``--stack FILE`` runs that file as it is."""
     import time
 
     from common import bustools
-    from common.bus import Bus, BusConfig
-    from common.supervisor import Supervisor, load_stack
+    from common.bus import BusError
+    from common.config import ConfigError
+    from common.supervisor import RunningStack, load_stack
     from mission.demo import print_summary, run_offline
+    from sim.stack import SimStack
 
     out = Path(args.out)
     print(
@@ -212,35 +238,40 @@ def cmd_demo(args: argparse.Namespace) -> int:
         print(f"asv demo: offline pipeline failed: {e}", file=sys.stderr)
         return 2
     print_summary(res)
-    stack = load_stack(Path(args.stack) if args.stack else STACKS / "sim.toml")
+    try:
+        if args.stack:
+            stack = load_stack(Path(args.stack))
+            running: RunningStack | SimStack = RunningStack(stack)
+        else:
+            stack = load_stack(STACKS / "sim.toml")
+            running = SimStack.like(stack, camera=True)
+    except ConfigError as e:
+        print(f"asv demo: {e}", file=sys.stderr)
+        return 2
     print(
-        f"== 2/2 onboard: the simulator stack for {args.duration:g} s, then asv status "
+        f"== 2/2 onboard: the simulator stack for {args.duration:g} s "
+        f"(router {running.router}, vehicle {running.vehicle}), then asv status "
         f"and {out / 'map.png'}",
         flush=True,
     )
-    sup = Supervisor(stack)
-    sup.start()
-    try:
-        deadline = time.monotonic() + args.duration
-        while time.monotonic() < deadline:
-            sup.poll()
-            time.sleep(0.2)
-        with Bus(
-            BusConfig(mode="client", connect=[stack.stack.router], vehicle=stack.stack.vehicle)
-        ) as bus:
-            rc = bustools.status(bus, once=2.5)
-            if any(p.run == "mapper" for p in stack.process):
-                from services.mapper.cli import NoGrid, snapshot, summary
+    with running:
+        try:
+            bus = running.client()
+        except BusError as e:
+            print(f"asv demo: {e}", file=sys.stderr)
+            return 1
+        time.sleep(args.duration)  # the demo's run time itself
+        rc = bustools.status(bus, once=2.5)
+        if any(p.run == "mapper" for p in stack.process):
+            from services.mapper.cli import NoGrid, snapshot, summary
 
-                try:
-                    snap = snapshot(bus, out / "map.png", timeout=5.0)
-                    print(summary(snap, out / "map.png"))
-                except NoGrid as e:
-                    print(f"asv demo: {e}", file=sys.stderr)
-                    rc = rc or 1
-            return rc
-    finally:
-        sup.stop()
+            try:
+                snap = snapshot(bus, out / "map.png", timeout=5.0)
+                print(summary(snap, out / "map.png"))
+            except NoGrid as e:
+                print(f"asv demo: {e}", file=sys.stderr)
+                rc = rc or 1
+        return rc
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -266,8 +297,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         bus = open_bus(args)
     except BusError as e:
-        print(f"asv: {e}", file=sys.stderr)
-        return 1
+        print(f"asv {args.cmd}: {e}", file=sys.stderr)
+        return 2
     try:
         if args.cmd == "status":
             return bustools.status(bus, args.once)
@@ -280,7 +311,9 @@ def main(argv: list[str] | None = None) -> int:
         from common.messages import MessageError
 
         try:
-            return bustools.topic_pub(bus, args.topic, args.fields, args.rate, args.count)
+            return bustools.topic_pub(
+                bus, args.topic, args.fields, args.rate, args.count, args.match_wait
+            )
         except MessageError as e:
             print(f"asv topic pub: {e}", file=sys.stderr)
             return 2

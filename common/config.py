@@ -113,6 +113,29 @@ def _coerce(path: str, tp: Any, value: Any) -> Any:
     raise ConfigError(f"{path}: unsupported config type {tp!r}")
 
 
+def _with_field_defaults(f: dataclasses.Field, value: Any) -> Any:
+    """A partial nested section keeps the defaults of *its field* (``default_factory``),
+    not only those of the section's class: ``RouterConfig.bus`` defaults to listening on
+    the local router endpoint, and ``[bus] vehicle = "x"`` must not drop that."""
+    if not isinstance(value, dict) or f.default_factory is dataclasses.MISSING:
+        return value
+    default = f.default_factory()
+    if not dataclasses.is_dataclass(default) or isinstance(default, type):
+        return value
+    return _merge(_fields(default), value)
+
+
+def _fields(obj: Any) -> dict[str, Any]:
+    """A dataclass instance's init fields as a dict, nested dataclasses as dicts too."""
+    out: dict[str, Any] = {}
+    for k in dataclasses.fields(obj):
+        if k.init:
+            v = getattr(obj, k.name)
+            is_dc = dataclasses.is_dataclass(v) and not isinstance(v, type)
+            out[k.name] = _fields(v) if is_dc else v
+    return out
+
+
 def from_dict(cls: type[C], data: dict[str, Any], path: str = "") -> C:
     """Build dataclass ``cls`` from a (possibly partial) nested dict, validating it."""
     hints = typing.get_type_hints(cls)
@@ -123,8 +146,8 @@ def from_dict(cls: type[C], data: dict[str, Any], path: str = "") -> C:
         raise ConfigError(f"unknown key(s) {unknown} in {where}; known: {sorted(fields)}")
     kwargs: dict[str, Any] = {}
     for name, value in data.items():
+        value = _with_field_defaults(fields[name], value)
         kwargs[name] = _coerce(f"{path}.{name}" if path else name, hints[name], value)
-    # Nested dataclass sections given partially keep their own defaults.
     try:
         obj = cls(**kwargs)
     except (TypeError, ValueError) as e:

@@ -51,10 +51,8 @@ def main(argv: list[str] | None = None) -> int:
     )
 
     def overrides(args: Namespace) -> dict[str, Any]:
-        bus: dict[str, Any] = {"mode": "router"}
-        if args.listen:
-            bus["listen"] = args.listen
-        return {"bus": bus}
+        # Only what was asked for: the listen default (RouterConfig.bus) stays otherwise.
+        return {"bus": {"listen": args.listen}} if args.listen else {}
 
     return run_service(RouterNode, argv, ap, overrides)
 

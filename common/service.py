@@ -12,6 +12,11 @@ algorithm in plain modules. The runtime adds:
   message, measured loop rate of the main timer, counters (the service's own
   plus its subscriptions' received/dropped_bad), latency of the main loop (ms).
 - clean shutdown on SIGINT/SIGTERM; logging with service name and time.
+- start order: a service started before its router runs (its timers, devices
+  and failsafes work) and joins the bus when the router comes; while it has no
+  router, and again while a restarted router is away, its health says
+  ``waiting for router ENDPOINT`` (degraded) and the log says so once per
+  outage (``router_outages`` counts them).
 
 A node is constructed with a ``Bus``, so tests hand several nodes one shared
 ``Bus.memory()`` and drive them without processes.
@@ -111,6 +116,7 @@ class Service:
         self._latency_ms: float | None = None
         self._started = False
         self._stopped = threading.Event()
+        self._link_lost: float | None = None  # monotonic time the router went away
         self.setup()
 
     # -- hooks for subclasses ------------------------------------------------
@@ -163,6 +169,11 @@ class Service:
                 counters[f"{s.topic}.superseded"] = s.stats.superseded
             if s.stats.callback_errors:
                 counters[f"{s.topic}.callback_errors"] = s.stats.callback_errors
+        status, message = self.status, self.message
+        waiting = self.bus.link_text()
+        if waiting:
+            status = "failed" if status == "failed" else "degraded"
+            message = f"{waiting}; {message}" if message else waiting
         main = self._main
         loop_ms = float(main.mean_ms) if main else 0.0
         latency = loop_ms
@@ -170,8 +181,8 @@ class Service:
             counters["loop_ms"] = int(round(loop_ms))
             latency = max(0.0, self._latency_ms)
         return Health(
-            status=self.status,
-            message=self.message,
+            status=status,
+            message=message,
             loop_hz=float(main.rate.achieved_hz) if main else 0.0,
             counters=counters,
             latency_ms=latency,
@@ -185,7 +196,23 @@ class Service:
         self._latency_ms = ms if prev is None else prev + smoothing * (ms - prev)
 
     def _beat(self) -> None:
+        self._watch_link()
         self.bus.publish(f"health/{self.name}", self.health())
+
+    def _watch_link(self) -> None:
+        """Log (once per outage) when the router goes away and when it is back."""
+        up = self.bus.connected()
+        if not up and self._link_lost is None:
+            self._link_lost = time.monotonic()
+            self.count("router_outages")
+            self.log.warning("%s", self.bus.link_text())
+        elif up and self._link_lost is not None:
+            self.log.info(
+                "router %s reached after %.1f s",
+                self.bus.router_text(),
+                time.monotonic() - self._link_lost,
+            )
+            self._link_lost = None
 
     # -- lifecycle ----------------------------------------------------------------
     def start(self) -> None:

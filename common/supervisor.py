@@ -26,19 +26,27 @@ A stack file is TOML (documented in ``docs/architecture.md``, example in
     restart = "always"                  # always | on-failure | never
 
 Children run in their own process group, their output is prefixed with their
-name, a child that exits is restarted with exponential backoff, and SIGINT or
-SIGTERM stops them all (SIGTERM, then SIGKILL after ``stop_timeout_s``).
+name, a child that exits is restarted with exponential backoff (what is left of
+its process group is killed first), and SIGINT or SIGTERM stops them all
+(SIGTERM to each process group, then SIGKILL after ``stop_timeout_s``). On Linux
+a child gets SIGTERM when the supervisor dies (``PR_SET_PDEATHSIG``), so a killed
+``asv up`` leaves no orphans. Start order does not matter to the services (they
+wait for their router, ``common.bus``); the supervisor starts the router first
+and waits until its port accepts (``router_wait_s``) so the others find it at once.
 """
 
 from __future__ import annotations
 
+import ctypes
 import logging
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Literal
@@ -80,6 +88,7 @@ class StackSection:
     backoff_max_s: float = 30.0
     stable_s: float = 10.0
     stop_timeout_s: float = 5.0
+    router_wait_s: float = 10.0
 
 
 @dataclass
@@ -125,6 +134,49 @@ def asv_command(*args: str) -> list[str]:
     return [sys.executable, "-m", "common.cli", *args]
 
 
+_PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent() -> None:
+    """In the forked child: SIGTERM when the parent thread dies (Linux; no-op elsewhere)."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+    except (OSError, AttributeError):
+        pass
+
+
+def tcp_address(endpoint: str) -> tuple[str, int] | None:
+    """(host, port) of a ``tcp/HOST:PORT`` Zenoh endpoint, else None."""
+    if not endpoint.startswith("tcp/"):
+        return None
+    host, _, port = endpoint[4:].split("#")[0].rpartition(":")
+    try:
+        return host.strip("[]"), int(port)
+    except ValueError:
+        return None
+
+
+def wait_listening(endpoint: str, timeout: float, alive: Callable[[], bool] = lambda: True) -> bool:
+    """Block until a TCP endpoint accepts a connection (``timeout`` s; False if not, or
+    as soon as ``alive()`` turns false). Non-TCP endpoints are not probed (True)."""
+    addr = tcp_address(endpoint)
+    if addr is None:
+        return True
+    t_end = time.monotonic() + timeout
+    delay = 0.01
+    while alive():
+        try:
+            with socket.create_connection(addr, timeout=0.5):
+                return True
+        except OSError:
+            pass
+        if time.monotonic() + delay > t_end:
+            return False
+        time.sleep(delay)  # polling the port: the event itself has no notification
+        delay = min(0.2, delay * 2)
+    return False
+
+
 class Child:
     """A supervised child process with its restart bookkeeping."""
 
@@ -151,6 +203,7 @@ class Child:
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             start_new_session=True,
+            preexec_fn=die_with_parent,
         )
         self.started_at = time.monotonic()
         threading.Thread(
@@ -159,11 +212,14 @@ class Child:
         log.info("started %s (pid %d): %s", self.spec.name, self.proc.pid, " ".join(self.argv))
 
     def signal(self, sig: int) -> None:
-        if self.proc and self.proc.poll() is None:
-            try:
-                os.killpg(self.proc.pid, sig)
-            except ProcessLookupError:
-                pass
+        """Signal the child's whole process group (also after the leader exited: what it
+        left behind in its group gets the signal too)."""
+        if self.proc is None:
+            return
+        try:
+            os.killpg(self.proc.pid, sig)
+        except (ProcessLookupError, PermissionError):
+            pass
 
 
 def _relay(name: str, stream: IO[bytes] | None) -> None:
@@ -211,10 +267,22 @@ class Supervisor:
         return next(c for c in self.children if c.spec.name == name)
 
     def start(self) -> None:
+        """Start every child; after the router, wait until it listens (bounded)."""
         for c in self.children:
             c.start()
             if c.spec.name == "router" and c.spec.run == "router":
-                time.sleep(0.3)  # let the router listen before clients connect
+                ep, proc = self.stack.stack.router, c.proc
+                assert proc is not None
+                wait_s = self.stack.stack.router_wait_s
+                up = wait_listening(ep, wait_s, lambda p=proc: p.poll() is None)
+                if not up:
+                    log.warning(
+                        "router not listening on %s after %.0f s (exit code %s); "
+                        "starting the others anyway, they wait for it",
+                        ep,
+                        wait_s,
+                        proc.poll(),
+                    )
 
     def poll(self) -> None:
         """Reap exited children and (re)start the due ones; call periodically."""
@@ -229,6 +297,7 @@ class Supervisor:
                     c.quick_failures = 0
                 continue
             if c.next_start == 0.0:
+                c.signal(signal.SIGKILL)  # whatever the child left in its process group
                 up = now - c.started_at
                 restart = c.spec.restart == "always" or (c.spec.restart == "on-failure" and rc != 0)
                 if not restart:
@@ -297,3 +366,71 @@ class Supervisor:
         finally:
             self.stop()
         return 0
+
+
+class RunningStack:
+    """A stack supervised from a background thread for the life of a ``with`` block:
+
+        with RunningStack(stack) as rs:
+            bus = rs.client()          # a client Bus on the stack's router, connected
+            ...
+
+    This process's clock is set to the children's (same scale and epoch) meanwhile, and
+    on exit (also after an exception) every child's process group is stopped."""
+
+    def __init__(self, stack: Stack, epoch: float | None = None, host: str = "") -> None:
+        self.stack = stack
+        self.epoch = time.time() if epoch is None else epoch
+        self.host = host
+        self.sup: Supervisor | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._buses: list = []
+        self._saved_clock: clock.ClockConfig | None = None
+
+    @property
+    def router(self) -> str:
+        return self.stack.stack.router
+
+    @property
+    def vehicle(self) -> str:
+        return self.stack.stack.vehicle
+
+    def __enter__(self) -> RunningStack:
+        self.sup = Supervisor(self.stack, host=self.host, epoch=self.epoch)
+        self._saved_clock = clock.current()
+        clock.configure(clock.ClockConfig(scale=self.stack.stack.time_scale, epoch=self.epoch))
+        try:
+            self.sup.start()
+        except BaseException:
+            self.__exit__()
+            raise
+        self._thread = threading.Thread(target=self._poll, name="stack:poll", daemon=True)
+        self._thread.start()
+        return self
+
+    def _poll(self) -> None:
+        while not self._stop.wait(0.2):  # the supervision cadence, not a synchronisation
+            assert self.sup is not None
+            self.sup.poll()
+
+    def client(self, timeout: float = 30.0):  # noqa: ANN201 - common.bus.Bus
+        """A client Bus on the stack's router, connected within ``timeout`` wall seconds
+        (``BusError`` naming the router otherwise); closed with the stack."""
+        from common.bus import Bus, BusConfig
+
+        bus = Bus(BusConfig(mode="client", connect=[self.router], vehicle=self.vehicle))
+        self._buses.append(bus)
+        bus.require_connected(timeout)
+        return bus
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(2.0)
+        for b in self._buses:
+            b.close()
+        if self.sup is not None:
+            self.sup.stop()
+        if self._saved_clock is not None:
+            clock.configure(self._saved_clock)

@@ -1,34 +1,53 @@
-"""A throw-away simulator stack for tools and tests: router + ``asv run sim`` + services.
+"""A throw-away simulator stack for tools, tests and the demo: router + ``asv run sim`` +
+services, on free loopback ports.
 
     with SimStack("tracking", services=("vehicle", "controller"), time_scale=4) as st:
-        bus = st.client()          # a client Bus on the stack's router
+        bus = st.client()          # a client Bus on the stack's router, connected
         ...
 
 Every port is a free loopback port (router, MAVLink, Ping360, Ping1D), the vehicle id is
-random, and the children run under :class:`common.supervisor.Supervisor` (restart with
-backoff, process groups) with ``ASV_TIME_SCALE`` / ``ASV_EPOCH`` set for all of them.
-The simulator's camera is off unless asked for (it costs most of a core at 4x).
+random, so a SimStack runs beside ``asv up --sim`` and beside other SimStacks. The
+children run under :class:`common.supervisor.RunningStack` (restart with backoff,
+process groups, stopped on exit) with ``ASV_TIME_SCALE`` / ``ASV_EPOCH`` set for all of
+them. The simulator's camera is off unless asked for (it costs most of a core at 4x).
 """
 
 from __future__ import annotations
 
 import socket
 import tempfile
-import threading
-import time
 import uuid
 from collections.abc import Sequence
 from pathlib import Path
 
-from common import clock
-from common.bus import Bus, BusConfig
-from common.supervisor import ProcessSpec, Stack, StackSection, Supervisor
+from common.bus import Bus
+from common.config import ConfigError
+from common.supervisor import ProcessSpec, RunningStack, Stack, StackSection
+
+PORTS = ("router", "mavlink", "ping360", "ping1d")
 
 
-def _free_port() -> int:
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on right now."""
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def device_configs(ports: dict[str, int], camera: bool) -> dict[str, str]:
+    """TOML text per process that points the simulator's device emulators and the
+    services that talk to them at ``ports``."""
+    p = ports
+    return {
+        "sim": (
+            f"camera_enabled = {'true' if camera else 'false'}\n"
+            "[sim.devices]\n"
+            f'mavlink_endpoint = "udpin:127.0.0.1:{p["mavlink"]}"\n'
+            f"ping360_port = {p['ping360']}\nping1d_port = {p['ping1d']}\n"
+        ),
+        "vehicle": f'url = "udpout:127.0.0.1:{p["mavlink"]}"\n',
+        "sonar": f"ping360_port = {p['ping360']}\nping1d_port = {p['ping1d']}\n",
+    }
 
 
 class SimStack:
@@ -36,38 +55,51 @@ class SimStack:
 
     def __init__(
         self,
-        scenario: str = "tracking",
+        scenario: str | None = "tracking",
         services: Sequence[str] = ("vehicle",),
         time_scale: float = 1.0,
         camera: bool = False,
         extra_config: dict[str, str] | None = None,
+        env: dict[str, str] | None = None,
     ) -> None:
         self.scenario = scenario
         self.services = tuple(services)
         self.time_scale = time_scale
         self.camera = camera
         self.extra = extra_config or {}
+        self.env = {"OMP_NUM_THREADS": "1", **(env or {})}
         self.vehicle = "s" + uuid.uuid4().hex[:9]
-        self.ports = {k: _free_port() for k in ("router", "mavlink", "ping360", "ping1d")}
+        self.ports = {k: free_port() for k in PORTS}
         self.router = f"tcp/127.0.0.1:{self.ports['router']}"
         self._tmp: tempfile.TemporaryDirectory | None = None
-        self._sup: Supervisor | None = None
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._buses: list[Bus] = []
+        self._run: RunningStack | None = None
+
+    @classmethod
+    def like(cls, stack: Stack, camera: bool = True) -> SimStack:
+        """A SimStack with the processes of a simulator stack file (``common/stacks/
+        sim.toml``) but free ports and a random vehicle id. Processes must be plain
+        ``run = NAME`` entries without config files or arguments."""
+        names = []
+        for p in stack.process:
+            if not p.run or p.config or p.args:
+                raise ConfigError(
+                    f"process {p.name!r}: only run = NAME entries without config or args "
+                    "can be moved to free ports"
+                )
+            if p.run != "sim":
+                names.append(p.run)
+        if "sim" not in [p.run for p in stack.process]:
+            raise ConfigError("the stack has no sim process")
+        return cls(
+            scenario=None,
+            services=names,
+            time_scale=stack.stack.time_scale,
+            camera=camera,
+            env=stack.env,
+        )
 
     def _configs(self, base: Path) -> dict[str, str]:
-        p = self.ports
-        files = {
-            "sim": (
-                f"camera_enabled = {'true' if self.camera else 'false'}\n"
-                "[sim.devices]\n"
-                f'mavlink_endpoint = "udpin:127.0.0.1:{p["mavlink"]}"\n'
-                f"ping360_port = {p['ping360']}\nping1d_port = {p['ping1d']}\n"
-            ),
-            "vehicle": f'url = "udpout:127.0.0.1:{p["mavlink"]}"\n',
-            "sonar": f"ping360_port = {p['ping360']}\nping1d_port = {p['ping1d']}\n",
-        }
+        files = device_configs(self.ports, self.camera)
         out = {}
         for name in ("sim", *self.services):
             text = files.get(name, "") + self.extra.get(name, "")
@@ -75,17 +107,13 @@ class SimStack:
             out[name] = f"{name}.toml"
         return out
 
-    def __enter__(self) -> SimStack:
-        self._tmp = tempfile.TemporaryDirectory(prefix="asv-simstack-")
-        base = Path(self._tmp.name)
+    def stack(self, base: Path) -> Stack:
+        """The stack file this SimStack runs (config files written into ``base``)."""
         cfg = self._configs(base)
-        procs = [
-            ProcessSpec(
-                name="sim", run="sim", config=cfg["sim"], args=["--scenario", self.scenario]
-            )
-        ]
+        args = ["--scenario", self.scenario] if self.scenario else []
+        procs = [ProcessSpec(name="sim", run="sim", config=cfg["sim"], args=args)]
         procs += [ProcessSpec(name=s, run=s, config=cfg[s]) for s in self.services]
-        stack = Stack(
+        return Stack(
             stack=StackSection(
                 vehicle=self.vehicle,
                 router=self.router,
@@ -93,39 +121,32 @@ class SimStack:
                 backoff_s=0.3,
                 stable_s=5.0,
             ),
-            env={"OMP_NUM_THREADS": "1"},
+            env=dict(self.env),
             process=procs,
             base=base,
         )
-        epoch = time.time()
-        self._sup = Supervisor(stack, epoch=epoch)
-        # This process's clock must agree with the children's (same scale and epoch).
-        self._saved_clock = clock.current()
-        clock.configure(clock.ClockConfig(scale=self.time_scale, epoch=epoch))
-        self._sup.start()
-        self._thread = threading.Thread(target=self._poll, daemon=True)
-        self._thread.start()
+
+    def __enter__(self) -> SimStack:
+        self._tmp = tempfile.TemporaryDirectory(prefix="asv-simstack-")
+        try:
+            self._run = RunningStack(self.stack(Path(self._tmp.name))).__enter__()
+        except BaseException:
+            self._tmp.cleanup()
+            raise
         return self
 
-    def _poll(self) -> None:
-        while not self._stop.wait(0.2):
-            assert self._sup is not None
-            self._sup.poll()
+    @property
+    def supervisor(self):  # noqa: ANN201 - common.supervisor.Supervisor
+        assert self._run is not None and self._run.sup is not None, "stack not running"
+        return self._run.sup
 
-    def client(self) -> Bus:
-        """A client Bus on this stack's router (closed with the stack)."""
-        bus = Bus(BusConfig(mode="client", connect=[self.router], vehicle=self.vehicle))
-        self._buses.append(bus)
-        return bus
+    def client(self, timeout: float = 30.0) -> Bus:
+        """A client Bus on this stack's router, connected (closed with the stack)."""
+        assert self._run is not None, "stack not running"
+        return self._run.client(timeout)
 
     def __exit__(self, *exc: object) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(2.0)
-        for b in self._buses:
-            b.close()
-        if self._sup is not None:
-            self._sup.stop()
-        clock.configure(self._saved_clock)
+        if self._run is not None:
+            self._run.__exit__(*exc)
         if self._tmp is not None:
             self._tmp.cleanup()

@@ -1,14 +1,27 @@
-"""Shared fixtures: isolated memory buses, a real Zenoh router on a random loopback port."""
+"""Shared fixtures: isolated memory buses, a real Zenoh router on a random loopback port;
+and a session-end check that fails the run naming any process the suite started that is
+still alive (every child inherits ``ASVNAV_TEST_SESSION``; the check reads /proc)."""
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import uuid
 from collections.abc import Iterator
 
 import pytest
-from helpers import ROOT, child_env, free_port, stop_process, wait_port
+from helpers import (
+    ROOT,
+    SESSION_MARK,
+    child_env,
+    free_port,
+    kill_processes,
+    processes_with_env,
+    stop_process,
+    wait_for,
+    wait_port,
+)
 
 from common.bus import Bus, BusConfig
 
@@ -50,3 +63,30 @@ def client_bus(router: str, vehicle: str) -> Iterator[Bus]:
     bus = Bus(BusConfig(mode="client", connect=[router], vehicle=vehicle))
     yield bus
     bus.close()
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    # Only the controlling pytest process sets the mark; everything it starts inherits it.
+    os.environ.setdefault(SESSION_MARK, uuid.uuid4().hex)
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    mark = os.environ.get(SESSION_MARK)
+    if not mark:
+        return
+    # A stack stopping in a teardown may still be exiting: give it a moment.
+    if wait_for(lambda: not processes_with_env(SESSION_MARK, mark), timeout=5.0):
+        return
+    left = processes_with_env(SESSION_MARK, mark)
+    if not left:
+        return
+    kill_processes(left)
+    lines = [f"  pid {pid}: {cmd}" for pid, cmd in sorted(left.items())]
+    text = "processes started by the test suite are still alive (killed now):\n" + "\n".join(lines)
+    reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+    if reporter is not None:
+        reporter.write_sep("=", "leaked processes", red=True)
+        reporter.write_line(text)
+    else:
+        print(text, file=sys.stderr)
+    session.exitstatus = pytest.ExitCode.TESTS_FAILED

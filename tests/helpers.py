@@ -11,6 +11,7 @@ from typing import TypeVar
 
 T = TypeVar("T")
 ROOT = Path(__file__).resolve().parents[1]
+SESSION_MARK = "ASVNAV_TEST_SESSION"  # in the environment of everything the suite starts
 
 
 def free_port() -> int:
@@ -37,6 +38,36 @@ def wait_for(pred: Callable[[], T], timeout: float = 5.0, step: float = 0.02) ->
         if v or time.monotonic() > t_end:
             return v
         time.sleep(step)
+
+
+def processes_with_env(name: str, value: str) -> dict[int, str]:
+    """{pid: command line} of the live processes (not this one, not zombies) whose
+    environment has ``name=value`` (Linux /proc)."""
+    needle = f"{name}={value}".encode() + b"\0"
+    found: dict[int, str] = {}
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit() or int(d.name) == os.getpid():
+            continue
+        try:
+            if needle not in (d / "environ").read_bytes() + b"\0":
+                continue
+            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:  # gone, or not ours to read
+            continue
+        if cmd.strip():
+            found[int(d.name)] = cmd.strip()
+    return found
+
+
+def kill_processes(pids: dict[int, str]) -> None:
+    """SIGKILL each pid (ignoring those already gone)."""
+    import signal
+
+    for pid in pids:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except OSError:
+            pass
 
 
 def child_env(**extra: str) -> dict[str, str]:

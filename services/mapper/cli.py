@@ -17,7 +17,6 @@ import argparse
 import math
 import sys
 import threading
-import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -56,11 +55,14 @@ def collect(bus, timeout: float = 5.0, settle: float = 1.5) -> Snapshot:  # noqa
     latest: dict[str, Message] = {}
     lock = threading.Lock()
     got_grid = threading.Event()
+    got_all = threading.Event()
 
     def on(topic: str) -> Callable[[Message], None]:
         def cb(msg: Message) -> None:
             with lock:
                 latest[topic] = msg
+                if len(latest) == len(TOPICS):
+                    got_all.set()
             if topic == OccupancyGrid.TOPIC:
                 got_grid.set()
 
@@ -73,12 +75,7 @@ def collect(bus, timeout: float = 5.0, settle: float = 1.5) -> Snapshot:  # noqa
                 f"no {OccupancyGrid.TOPIC} on asv/{bus.vehicle}/ within {timeout:g} s "
                 "(is the mapper running? see asv status)"
             )
-        t_end = time.monotonic() + settle
-        while time.monotonic() < t_end:
-            with lock:
-                if len(latest) == len(TOPICS):
-                    break
-            time.sleep(0.02)
+        got_all.wait(settle)  # odometry and paths too, if they come in time
     finally:
         for s in subs:
             s.close()
@@ -200,7 +197,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         bus = open_bus(args)
     except BusError as e:
         print(f"asv map snapshot: {e}", file=sys.stderr)
-        return 1
+        return 2
     try:
         snap = snapshot(bus, args.out, args.timeout, args.settle)
     except NoGrid as e:

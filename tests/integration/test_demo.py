@@ -1,7 +1,7 @@
 """``asv demo`` end to end (what ``make demo`` runs): the offline pipeline on the example
-lake, then the bundled simulator stack (``common/stacks/sim.toml``: fixed loopback ports
-7447, 14550, 12345, 12346) with every onboard service built so far, the status table and
-a map snapshot."""
+lake, then the bundled simulator stack's processes (``common/stacks/sim.toml``) on free
+loopback ports with a random vehicle id (so it runs beside ``asv up --sim`` and beside a
+parallel test run), the status table and a map snapshot."""
 
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ def test_asv_demo_plans_runs_the_sim_stack_and_maps(tmp_path) -> None:  # noqa: 
     out = tmp_path / "out"
     r = run_asv("demo", "--duration", "10", "--out", str(out), timeout=240.0)
     assert r.returncode == 0, r.stderr[-2000:]
+    assert "router tcp/127.0.0.1:7447" not in r.stdout and "vehicle heron" not in r.stdout
     for f in ("example-lake.graph.json", "example-lake.policy.json", "example-lake.policy.png"):
         assert (out / f).stat().st_size > 0, f
     rows = {

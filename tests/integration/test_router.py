@@ -59,14 +59,22 @@ def test_vehicles_do_not_cross_talk(router: str, vehicle: str) -> None:
     try:
         got_a: list[Odom] = []
         got_b: list[Odom] = []
-        a.subscribe("nav/odom", got_a.append)
-        b.subscribe("nav/odom", got_b.append)
-        time.sleep(0.5)
-        for i in range(10):
-            a.publish("nav/odom", odom(float(i)))
-        assert wait_for(lambda: len(got_a) == 10, timeout=5)
-        time.sleep(0.3)
-        assert got_b == []
+        a.subscribe("nav/odom", got_a.append, latest_only=False)
+        b.subscribe("nav/odom", got_b.append, latest_only=False)
+        b2 = Bus(BusConfig(mode="client", connect=[router], vehicle=vehicle + "x"))
+        try:
+            assert a.wait_matching("nav/odom", 10) and b2.wait_matching("nav/odom", 10)
+            for i in range(10):
+                a.publish("nav/odom", odom(float(i)))
+            assert wait_for(lambda: len(got_a) == 10, timeout=10)
+            # a's messages have been through the router; b's own vehicle's come after.
+            for i in range(3):
+                b2.publish("nav/odom", odom(100.0 + i))
+            assert wait_for(lambda: len(got_b) >= 3, timeout=10), "b heard not even its own"
+        finally:
+            b2.close()
+        assert [m.x for m in got_b] == [100.0, 101.0, 102.0]
+        assert [m.x for m in got_a] == [float(i) for i in range(10)]
     finally:
         a.close()
         b.close()
@@ -76,13 +84,13 @@ def test_cli_topic_pub_echo_and_status(router: str, vehicle: str) -> None:
     env = child_env(ASV_ZENOH_CONNECT=router, ASV_VEHICLE=vehicle)
     asv = [sys.executable, "-m", "common.cli"]
     echo = subprocess.Popen(
-        [*asv, "topic", "echo", "control/thrust", "--count", "1", "--timeout", "20"],
+        [*asv, "topic", "echo", "control/thrust", "--count", "1", "--timeout", "30"],
         env=env,
         stdout=subprocess.PIPE,
         text=True,
         cwd=ROOT,
     )
-    time.sleep(1.5)
+    # `topic pub` waits until the echo's subscription is reachable (matching status).
     pub = run_asv(
         "topic",
         "pub",
@@ -92,6 +100,8 @@ def test_cli_topic_pub_echo_and_status(router: str, vehicle: str) -> None:
         "5",
         "--rate",
         "5",
+        "--match-wait",
+        "30",
         env=env,
     )
     assert pub.returncode == 0, pub.stderr

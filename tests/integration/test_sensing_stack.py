@@ -14,13 +14,11 @@ map is compared with the simulator's true land mask.
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 from helpers import ROOT, wait_for
 from scipy.ndimage import distance_transform_edt
 
-from common.messages import Health, OccupancyGrid
+from common.messages import Health, OccupancyGrid, Waterline
 from sim.scenario import load_scenario
 from sim.stack import SimStack
 from sim.world import build_world
@@ -91,13 +89,18 @@ def test_the_shore_seen_by_the_camera_lands_on_the_true_shore() -> None:
     with SimStack("shore", services=("vehicle", "perception", "mapper"), camera=True) as st:
         bus = st.client()
         grids: list[OccupancyGrid] = []
+        lines: list[Waterline] = []
         bus.subscribe(OccupancyGrid.TOPIC, grids.append)
+        bus.subscribe(Waterline.TOPIC, lines.append, latest_only=False)
 
         def shore_mapped() -> bool:
             return bool(grids) and int((grids[-1].prob >= OCCUPIED).sum()) >= 150
 
         assert wait_for(shore_mapped, 60.0), f"{len(grids)} grids, too few occupied cells"
-        time.sleep(5.0)  # a few more frames into the grid
+        n = len(lines)  # a few more frames (waterlines) into the grid
+        assert wait_for(lambda: len(lines) >= n + 20, 60.0), "perception stopped publishing"
+        m = len(grids)
+        assert wait_for(lambda: len(grids) >= m + 2, 30.0), "the mapper stopped publishing"
         g = grids[-1]
     x, y = _cell_centres(g)
     water = world.is_water(x.ravel(), y.ravel()).reshape(x.shape)

@@ -63,8 +63,9 @@ def test_restart_after_sigkill_and_ctrl_c_stops_all(tmp_path: Path, vehicle: str
     )
     bus = None
     try:
-        time.sleep(0.5)
+        # Started before or after the router: the bus waits for it either way.
         bus = Bus(BusConfig(mode="client", connect=[f"tcp/127.0.0.1:{port}"], vehicle=vehicle))
+        bus.require_connected(20)
         beats: list[Health] = []
         routers: list[Health] = []
         bus.subscribe("health/ticker", beats.append)
@@ -93,6 +94,36 @@ def test_restart_after_sigkill_and_ctrl_c_stops_all(tmp_path: Path, vehicle: str
             sup.wait()
     err = sup.stderr.read() if sup.stderr else ""
     assert "[ticker]" in err and "restarting" in err
+
+
+def test_a_killed_supervisor_leaves_no_orphans(tmp_path: Path, vehicle: str) -> None:
+    """SIGKILL of `asv up` itself: its children (router, ticker) get SIGTERM from the
+    kernel (PR_SET_PDEATHSIG) and go."""
+    port = free_port()
+    stack = write_stack(tmp_path, vehicle, port)
+    sup = subprocess.Popen(
+        [sys.executable, "-m", "common.cli", "up", "--stack", str(stack)],
+        env=child_env(),
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    bus = Bus(BusConfig(mode="client", connect=[f"tcp/127.0.0.1:{port}"], vehicle=vehicle))
+    try:
+        bus.require_connected(20)
+        pids: dict[str, int] = {}
+        bus.subscribe("health/*", lambda t, h: pids.__setitem__(t, h.counters["pid"]))
+        assert wait_for(lambda: {"health/ticker", "health/router"} <= set(pids), timeout=20)
+        sup.kill()
+        sup.wait()
+        assert wait_for(lambda: not any(alive(p) for p in pids.values()), timeout=10), (
+            f"orphans left: {[n for n, p in pids.items() if alive(p)]}"
+        )
+    finally:
+        bus.close()
+        if sup.poll() is None:
+            sup.kill()
+            sup.wait()
 
 
 def test_backoff_grows_for_a_crash_loop(tmp_path: Path) -> None:
