@@ -331,15 +331,12 @@ def free_port() -> int:
 
 
 def wait_port(port: int, proc: subprocess.Popen[Any], timeout: float) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise BenchError(f"router exited early (rc={proc.returncode})")
-        try:
-            with socket.create_connection(("127.0.0.1", port), timeout=0.2):
-                return
-        except OSError:
-            time.sleep(0.05)
+    from common.supervisor import wait_listening
+
+    if wait_listening(f"tcp/127.0.0.1:{port}", timeout, lambda: proc.poll() is None):
+        return
+    if proc.poll() is not None:
+        raise BenchError(f"router exited early (rc={proc.returncode})")
     raise BenchError(f"router port {port} not accepting connections after {timeout:g} s")
 
 

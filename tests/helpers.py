@@ -21,13 +21,10 @@ def free_port() -> int:
 
 
 def wait_port(port: int, timeout: float = 10.0) -> None:
-    t_end = time.monotonic() + timeout
-    while time.monotonic() < t_end:
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return
-        time.sleep(0.05)
-    raise TimeoutError(f"nothing listens on 127.0.0.1:{port} after {timeout} s")
+    from common.supervisor import wait_listening
+
+    if not wait_listening(f"tcp/127.0.0.1:{port}", timeout):
+        raise TimeoutError(f"nothing listens on 127.0.0.1:{port} after {timeout} s")
 
 
 def wait_for(pred: Callable[[], T], timeout: float = 5.0, step: float = 0.02) -> T:
@@ -136,6 +133,44 @@ def stop_process(proc, timeout: float = 5.0) -> None:  # noqa: ANN001
     except subprocess.TimeoutExpired:
         proc.kill()
         proc.wait()
+
+
+class HandledBus:
+    """The bus as a node under test sees it: each callback the node subscribes is counted
+    per topic in ``handled`` once it has *returned* (the subscription's ``received``
+    counter moves before its callback runs), so a test knows an input is in the node
+    before stepping it. Everything else is the wrapped bus's."""
+
+    def __init__(self, bus) -> None:  # noqa: ANN001 - common.bus.Bus
+        import collections
+        import threading
+
+        self._bus = bus
+        self._lock = threading.Lock()
+        self.handled: collections.Counter[str] = collections.Counter()
+
+    def __getattr__(self, name: str):  # noqa: ANN204
+        return getattr(self._bus, name)
+
+    def _done(self, topic: str) -> None:
+        with self._lock:
+            self.handled[topic] += 1
+
+    def subscribe(self, topic: str, callback: Callable, *args, **kw):  # noqa: ANN002, ANN003, ANN201
+        import inspect
+
+        params = inspect.signature(callback).parameters.values()
+        with_topic = sum(p.default is p.empty and p.kind != p.VAR_POSITIONAL for p in params) >= 2
+
+        def counted_topic(t: str, msg) -> None:  # noqa: ANN001
+            callback(t, msg)
+            self._done(topic)
+
+        def counted(msg) -> None:  # noqa: ANN001
+            callback(msg)
+            self._done(topic)
+
+        return self._bus.subscribe(topic, counted_topic if with_topic else counted, *args, **kw)
 
 
 class NodeRig:

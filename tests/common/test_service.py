@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass, field
 
 import pytest
@@ -101,7 +102,11 @@ def test_heartbeat_rate_is_about_one_hertz(memory_bus: Bus) -> None:
 
 def test_timer_exceptions_are_counted_and_survived(memory_bus: Bus) -> None:
     node = Crashy(memory_bus)
+    before = set(threading.enumerate())
     node.start()
+    new = set(threading.enumerate()) - before
+    timers = {t for t in new if t.name.startswith("crashy:")}  # step timer and heartbeat
+    assert len(timers) == 2, new
     try:
         assert wait_for(lambda: node.n >= 10, timeout=3)
         h = node.health()
@@ -110,22 +115,34 @@ def test_timer_exceptions_are_counted_and_survived(memory_bus: Bus) -> None:
     finally:
         node.stop()
     n = node.n
-    import time
-
-    time.sleep(0.2)
+    # Rather than sleeping and hoping a stray tick would show: stop() has ended the timer
+    # threads, so nothing can call step() any more.
+    alive = [t.name for t in timers if t.is_alive()]
+    assert alive == [], f"timer threads still running after stop: {alive}"
     assert node.n == n, "timer kept running after stop"
 
 
 def test_stop_is_idempotent_and_unsubscribes(memory_bus: Bus) -> None:
+    before = set(threading.enumerate())
     node = Echo(memory_bus)
     node.start()
+    new = set(threading.enumerate()) - before  # (Zenoh may add threads of its own)
+    threads = {t for t in new if t.name == "sub:nav/odom" or t.name.startswith("echo:")}
+    assert {t.name for t in threads} == {"sub:nav/odom", "echo:step", "echo:health"}, new
     node.stop()
     node.stop()
+    # Instead of sleeping and hoping a late delivery would show: the worker that runs the
+    # node's callbacks has ended, so nothing can reach on_odom any more.
+    alive = [t.name for t in threads if t.is_alive()]
+    assert alive == [], f"still running after stop: {alive}"
+    # A probe subscribed on the same bus shows the odom really went out; the node's own
+    # subscription must not have taken it.
+    probe: list[Odom] = []
+    memory_bus.subscribe("nav/odom", probe.append)
     memory_bus.publish("nav/odom", odom(1.0))
-    import time
-
-    time.sleep(0.2)
+    assert wait_for(lambda: probe, timeout=5.0), "the probe got no nav/odom within 5 s"
     assert node.last is None
+    assert node.health().counters["nav/odom.received"] == 0
     assert node.wait(0)
 
 

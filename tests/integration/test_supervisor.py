@@ -38,6 +38,18 @@ cmd = ["{sys.executable}", "{ROOT / "tests/fixtures/ticker.py"}"]
     return p
 
 
+def start_up(stack: Path, stderr: int = subprocess.DEVNULL) -> subprocess.Popen:
+    """`asv up --stack STACK` as a child process."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "common.cli", "up", "--stack", str(stack)],
+        env=child_env(),
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=stderr,
+        text=True,
+    )
+
+
 def alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)
@@ -52,15 +64,7 @@ def alive(pid: int) -> bool:
 
 def test_restart_after_sigkill_and_ctrl_c_stops_all(tmp_path: Path, vehicle: str) -> None:
     port = free_port()
-    stack = write_stack(tmp_path, vehicle, port)
-    sup = subprocess.Popen(
-        [sys.executable, "-m", "common.cli", "up", "--stack", str(stack)],
-        env=child_env(),
-        cwd=ROOT,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    sup = start_up(write_stack(tmp_path, vehicle, port), stderr=subprocess.PIPE)
     bus = None
     try:
         # Started before or after the router: the bus waits for it either way.
@@ -100,14 +104,7 @@ def test_a_killed_supervisor_leaves_no_orphans(tmp_path: Path, vehicle: str) -> 
     """SIGKILL of `asv up` itself: its children (router, ticker) get SIGTERM from the
     kernel (PR_SET_PDEATHSIG) and go."""
     port = free_port()
-    stack = write_stack(tmp_path, vehicle, port)
-    sup = subprocess.Popen(
-        [sys.executable, "-m", "common.cli", "up", "--stack", str(stack)],
-        env=child_env(),
-        cwd=ROOT,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
+    sup = start_up(write_stack(tmp_path, vehicle, port))
     bus = Bus(BusConfig(mode="client", connect=[f"tcp/127.0.0.1:{port}"], vehicle=vehicle))
     try:
         bus.require_connected(20)

@@ -72,6 +72,14 @@ def running(world) -> Iterator[tuple[Simulation, Gcs]]:
         sim.close()
 
 
+def drive(sim: Simulation, gcs: Gcs, rc: tuple[int, int], sim_s: float) -> None:
+    """Send an RC override at 10 Hz (wall) until the simulation has advanced ``sim_s``."""
+    t_end = sim.t + sim_s
+    while sim.t < t_end:
+        gcs.rc(*rc)
+        time.sleep(0.1)  # the override's send rate, not a synchronisation
+
+
 def test_client_arms_overrides_and_the_boat_moves_the_right_way(running) -> None:
     sim, gcs = running
     gcs.recv("HEARTBEAT", 5.0, lambda m: m.type == mav2.MAV_TYPE_SURFACE_BOAT)
@@ -80,10 +88,8 @@ def test_client_arms_overrides_and_the_boat_moves_the_right_way(running) -> None
     assert abs(math.degrees(yaw0) - 90.0) < 1e-6  # the bundled scenario starts facing north
     assert gcs.command(mav2.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav2.MAV_RESULT_ACCEPTED
     assert gcs.set_mode(0) == mav2.MAV_RESULT_ACCEPTED  # MANUAL
-    t_end = time.monotonic() + 3.0
-    while time.monotonic() < t_end:
-        gcs.rc(1500, 1900)  # full throttle, straight
-        time.sleep(0.1)
+    # 3 s of *simulated* time (a loaded machine just takes longer in wall time).
+    drive(sim, gcs, (1500, 1900), 3.0)  # full throttle, straight
     x1, y1, _ = sim.pose()
     assert y1 - y0 > 1.5 and abs(x1 - x0) < 0.3 * (y1 - y0)  # north, about straight
     gcs.drain()
@@ -93,10 +99,7 @@ def test_client_arms_overrides_and_the_boat_moves_the_right_way(running) -> None
     assert 0 <= p1.hdg < 1500 or p1.hdg > 34500  # compass heading ~ north
     # Steering right: the boat turns clockwise (ENU yaw decreases).
     _, _, ya = sim.pose()
-    t_end = time.monotonic() + 1.5
-    while time.monotonic() < t_end:
-        gcs.rc(1800, 1700)
-        time.sleep(0.1)
+    drive(sim, gcs, (1800, 1700), 1.5)
     _, _, yb = sim.pose()
     assert math.remainder(yb - ya, 2 * math.pi) < -0.2
 

@@ -4,50 +4,52 @@ from __future__ import annotations
 
 import math
 import threading
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from helpers import NodeRig
+from helpers import HandledBus, NodeRig, wait_for
 
 from common.bus import Bus
 from common.messages import ControlCmd, GlobalPath, LocalPath, Odom, Reply, Thrust
 from services.controller.node import ControllerConfig, ControllerNode, main
 
 
-def wait_for(cond: Callable[[], bool], timeout: float = 3.0) -> None:
-    t_end = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > t_end:
-            raise AssertionError("timed out waiting")
-        time.sleep(0.002)
-
-
 class Rig(NodeRig):
-    """A node plus a recorder of its outputs; publishes inputs and waits for delivery."""
+    """A node plus a recorder of its outputs; publishes inputs and waits until the node has
+    handled them."""
 
     def __init__(self, bus: Bus, cfg: ControllerConfig | None = None) -> None:
-        super().__init__(bus, ControllerNode(bus, cfg or ControllerConfig()))
+        self.node_bus = HandledBus(bus)
+        node = ControllerNode(self.node_bus, cfg or ControllerConfig())  # type: ignore[arg-type]
+        super().__init__(bus, node)
         self.thrust: list[Thrust] = self.record("control/thrust")
         self.cmd: list[ControlCmd] = self.record("control/cmd")
 
+    def publish(self, topic: str, msg) -> None:  # noqa: ANN001
+        """Publish ``msg`` and wait until the node's callback for it has returned."""
+        n = self.node_bus.handled[topic]
+        self.bus.publish(topic, msg)
+        assert wait_for(lambda: self.node_bus.handled[topic] > n, timeout=5.0), (
+            f"the controller had not handled the {topic} message 5 s after it was published"
+        )
+
     def odom(self, t: float, x=0.0, y=0.0, yaw=0.0, v=0.0) -> None:
         msg = Odom(lat=0, lon=0, x=x, y=y, yaw=yaw, v=v, omega=0, fix_ok=True, hdop=1, stamp=t)
-        self.bus.publish("nav/odom", msg)
-        wait_for(lambda: self.node._odom is not None and self.node._odom.stamp == t)
+        self.publish("nav/odom", msg)
 
     def path(self, t: float, points, feasible: bool = True) -> None:
-        n = self.node._path_version
         pts = np.asarray(points, float).reshape(-1, 2)
         msg = LocalPath(points=pts, feasible=feasible, cost=1.0 if feasible else math.inf, stamp=t)
-        self.bus.publish("planner/local_path", msg)
-        wait_for(lambda: self.node._path_version == n + 1)
+        self.publish("planner/local_path", msg)
 
     def step(self, t: float) -> Thrust:
         n = len(self.thrust)
         self.node.step(t)
-        wait_for(lambda: len(self.thrust) == n + 1 and len(self.cmd) >= n + 1)
+        assert wait_for(lambda: len(self.thrust) == n + 1 and len(self.cmd) >= n + 1, 5.0), (
+            f"one control/thrust and control/cmd of step({t}) within 5 s: "
+            f"{len(self.thrust) - n} thrust, {len(self.cmd) - n} cmd"
+        )
         return self.thrust[-1]
 
 
@@ -109,13 +111,12 @@ def test_missing_infeasible_or_empty_path_stops(rig: Rig) -> None:
 
 def test_speed_hint_and_turn_direction(rig: Rig) -> None:
     t0 = 5.0
-    rig.bus.publish(
+    rig.publish(
         "executor/global_path",
         GlobalPath(
             action_id="a", points=np.array(EAST), speed_hint=0.4, goal_tolerance_m=1, edge_id=-1
         ),
     )
-    wait_for(lambda: rig.node._speed_hint == 0.4)
     # Path to the north-east of a boat heading east: turn left (CCW) → right > left.
     north = [[0.0, 0.0], [0.0, 30.0]]
     for k in range(1, 30):
@@ -185,7 +186,9 @@ def test_timer_runs_step_with_clock_now(memory_bus: Bus) -> None:
         rig.path(now, EAST)
         rig.odom(now)
         rig.node.start()
-        wait_for(lambda: len(rig.thrust) >= 2)
+        assert wait_for(lambda: len(rig.thrust) >= 2, 5.0), (
+            f"2 control/thrust from the running timer within 5 s: {len(rig.thrust)}"
+        )
         assert rig.thrust[-1].left > 0
         assert rig.node.health().loop_hz >= 0
     finally:

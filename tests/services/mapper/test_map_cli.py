@@ -65,7 +65,7 @@ class Live:
                     LocalPath.TOPIC, LocalPath(points=local, feasible=True, cost=9.0, stamp=t)
                 )
             k += 1
-            time.sleep(0.05)
+            self._stop.wait(0.05)  # 20 Hz input pacing (not a synchronisation)
 
     def close(self) -> None:
         self._stop.set()

@@ -5,12 +5,11 @@ from __future__ import annotations
 
 import math
 import threading
-import time
 from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from helpers import NodeRig, wait_for
+from helpers import HandledBus, NodeRig, wait_for
 from mapper_geometry import RES, cell, grid_origin, occupied_u8, wall_waterline
 
 from common import clock
@@ -27,26 +26,28 @@ def odom(t: float, x: float, y: float, yaw: float, v: float = 0.0, omega: float 
 
 
 class Rig(NodeRig):
-    """A node and a recorder of its grids; publishes inputs and waits for their delivery."""
+    """A node and a recorder of its grids; publishes inputs and waits until the node has
+    handled them."""
 
     def __init__(self, bus: Bus, cfg: MapperConfig | None = None) -> None:
-        super().__init__(bus, MapperNode(bus, cfg or MapperConfig()))
+        self.node_bus = HandledBus(bus)
+        super().__init__(bus, MapperNode(self.node_bus, cfg or MapperConfig()))  # type: ignore[arg-type]
         self.grids: list[OccupancyGrid] = self.record(OccupancyGrid.TOPIC, latest_only=False)
 
-    def received(self, topic: str) -> int:
-        return next(s.stats.received for s in self.node._subs if s.topic == topic)
-
     def pub(self, topic: str, msg) -> None:  # noqa: ANN001
-        n = self.received(topic)
+        n = self.node_bus.handled[topic]
         self.bus.publish(topic, msg)
-        assert wait_for(lambda: self.received(topic) > n, timeout=3.0)
-        time.sleep(0.01)  # the callback runs right after the count
+        assert wait_for(lambda: self.node_bus.handled[topic] > n, timeout=5.0), (
+            f"the mapper had not handled the {topic} message 5 s after it was published"
+        )
 
     def step(self, t: float) -> OccupancyGrid | None:
         n = len(self.grids)
         g = self.node.step(t)
         if g is not None:
-            assert wait_for(lambda: len(self.grids) > n, timeout=3.0)
+            assert wait_for(lambda: len(self.grids) > n, timeout=5.0), (
+                f"the map/occupancy grid of step({t}) not received within 5 s"
+            )
         return g
 
 
@@ -175,9 +176,9 @@ def test_publishes_at_10_hz_under_load(memory_bus: Bus) -> None:
     """The live node fed 640-column waterlines at 5 Hz, sonar pings at 50 Hz and odometry at
     20 Hz through the memory bus keeps publishing map/occupancy at ≥ 8 Hz."""
     node = MapperNode(memory_bus, MapperConfig())
-    stamps: list[float] = []
+    stamps: list[float] = []  # of the published grids: the clock time of their step
     sub = memory_bus.subscribe(
-        OccupancyGrid.TOPIC, lambda g: stamps.append(time.monotonic()), latest_only=False
+        OccupancyGrid.TOPIC, lambda g: stamps.append(g.stamp), latest_only=False
     )
     stop = threading.Event()
     W = 640
@@ -210,20 +211,26 @@ def test_publishes_at_10_hz_under_load(memory_bus: Bus) -> None:
                     Waterline.TOPIC, Waterline(rows=rows, state=state, points=pts, stamp=t)
                 )
             k += 1
-            time.sleep(max(0.0, 0.02 - (clock.now() - t)))
+            stop.wait(max(0.0, 0.02 - (clock.now() - t)))  # 50 Hz input pacing
 
     th = threading.Thread(target=feed, daemon=True)
     node.start()
     th.start()
     try:
-        time.sleep(1.0)  # warm-up
-        n0, t0 = len(stamps), time.monotonic()
-        time.sleep(3.0)
-        n1, t1 = len(stamps), time.monotonic()
-        rate = (n1 - n0) / (t1 - t0)
+        assert wait_for(lambda: len(stamps) >= 10, timeout=10.0), (
+            f"warm-up: 10 map/occupancy grids within 10 s (got {len(stamps)})"
+        )
+        n0, n = len(stamps), 30
+        assert wait_for(lambda: len(stamps) >= n0 + n, timeout=15.0), (
+            f"{n} more map/occupancy grids within 15 s (got {len(stamps) - n0})"
+        )
+        window = stamps[n0 : n0 + n]
+        rate = (n - 1) / (window[-1] - window[0])  # grids per clock second, as published
         assert rate >= 8.0, rate
         c = node.counters
-        assert c["waterlines"] >= 10 and c["sonar_pings"] >= 100, dict(c)
+        assert wait_for(lambda: c["waterlines"] >= 10 and c["sonar_pings"] >= 100, 15.0), (
+            f"10 waterlines and 100 sonar pings integrated within 15 s: {dict(c)}"
+        )
         assert node.health().loop_hz >= 8.0
     finally:
         stop.set()

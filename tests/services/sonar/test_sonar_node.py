@@ -11,6 +11,7 @@ import pytest
 from helpers import NodeRig, wait_for
 from sonar_synthetic import RANGE, open_water, rock
 
+from common import clock
 from common.bus import Bus
 from common.messages import Health, Odom, SonarDepth, SonarObstacles, SonarScan
 from services.sonar.angles import grad_to_boat_rad, sector_angles
@@ -110,6 +111,24 @@ def rig(memory_bus: Bus) -> Iterator[Rig]:
         yield r
 
 
+class FrozenMonotonic:
+    """``clock.monotonic`` stopped at its current value; ``advance(dt)`` moves it on. The
+    scripted tests (no live timers) then see exactly the clock time they step through,
+    however slowly the machine runs them."""
+
+    def __init__(self, monkeypatch: pytest.MonkeyPatch) -> None:
+        self.t = clock.monotonic()
+        monkeypatch.setattr(clock, "monotonic", lambda: self.t)
+
+    def advance(self, dt: float) -> None:
+        self.t += dt
+
+
+@pytest.fixture
+def frozen(monkeypatch: pytest.MonkeyPatch) -> FrozenMonotonic:
+    return FrozenMonotonic(monkeypatch)
+
+
 def test_scans_and_obstacles_per_ping(rig: Rig) -> None:
     res = rig.pings(CYCLE + N_ANGLES)  # one and a half back-and-forth sweeps
     assert all(r is not None for r in res)
@@ -145,7 +164,7 @@ def test_scans_and_obstacles_per_ping(rig: Rig) -> None:
     assert rig.node.status == "ok" and rig.node.message == ""
 
 
-def test_device_loss_degrades_retries_and_resumes(rig: Rig) -> None:
+def test_device_loss_degrades_retries_and_resumes(rig: Rig, frozen: FrozenMonotonic) -> None:
     node, dev = rig.node, rig.p360
     rig.pings(5)
     assert node.status == "ok" and dev.opens == 1
@@ -157,11 +176,11 @@ def test_device_loss_degrades_retries_and_resumes(rig: Rig) -> None:
     assert node.counters["ping360_timeouts"] == 3
     n = len(dev.angles)
     assert node.ping_once() is None and len(dev.angles) == n  # waiting: no ping sent
-    time.sleep(0.06)
+    frozen.advance(0.06)  # past retry_interval_s
     assert node.ping_once() is None and "unavailable" in node.message  # reopen fails
     assert node.counters["ping360_open_failed"] == 1
     dev.down = False
-    time.sleep(0.06)
+    frozen.advance(0.06)
     res = node.ping_once()
     assert res is not None and node.status == "ok" and node.message == ""
     assert dev.opens == 2 and node.counters["ping360_reconnects"] == 2
@@ -169,18 +188,18 @@ def test_device_loss_degrades_retries_and_resumes(rig: Rig) -> None:
     assert len(node.persistence) == 0
 
 
-def test_bad_replies_are_counted_never_fatal(rig: Rig) -> None:
+def test_bad_replies_are_counted_never_fatal(rig: Rig, frozen: FrozenMonotonic) -> None:
     node, dev = rig.node, rig.p360
     dev.fail = ["nack", "bad", "timeout"] * 2
     for _ in range(3):
         assert node.ping_once() is None
     assert node.status == "degraded" and "Ping360 lost" in node.message  # 3 in a row
-    time.sleep(0.06)
+    frozen.advance(0.06)  # past retry_interval_s
     for _ in range(3):
         assert node.ping_once() is None  # reopened, and lost again
     c = node.counters
     assert (c["ping360_nacks"], c["ping360_bad"], c["ping360_timeouts"]) == (2, 2, 2)
-    time.sleep(0.06)
+    frozen.advance(0.06)
     out = []
     for f in ("nack", "ok", "bad", "ok", "timeout", "ok"):
         dev.fail = [] if f == "ok" else [f]
@@ -192,7 +211,7 @@ def test_bad_replies_are_counted_never_fatal(rig: Rig) -> None:
     assert "Connection refused" in node.message and node.counters["ping360_errors"] == 1
 
 
-def test_depth_and_combined_health(rig: Rig) -> None:
+def test_depth_and_combined_health(rig: Rig, frozen: FrozenMonotonic) -> None:
     node, echo = rig.node, rig.p1d
     rig.pings(1)
     m = node.depth_once()
@@ -208,7 +227,7 @@ def test_depth_and_combined_health(rig: Rig) -> None:
     assert "Ping1D lost" in node.message and "Ping360 lost" in node.message
     rig.p360.fail = []
     echo.down = False
-    time.sleep(0.06)
+    frozen.advance(0.06)  # past retry_interval_s
     assert node.ping_once() is not None
     assert node.status == "degraded" and node.message.startswith("Ping1D")  # still lost
     assert node.depth_once() is not None

@@ -59,35 +59,56 @@ class Loop(AutopilotLoop):
 
 
 class Pub:
-    """Publishes control/thrust at 10 Hz until stopped (the controller's role)."""
+    """Publishes control/thrust at 10 Hz until stopped (the controller's role); ``t_last``:
+    the monotonic time just before the last publish."""
 
     def __init__(self, bus: Bus) -> None:
         self.bus, self.cmd = bus, (0.0, 0.0)
+        self.t_last = -math.inf
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
 
     def _run(self) -> None:
         while not self._stop.wait(0.1):
+            self.t_last = time.monotonic()
             self.bus.publish(Thrust.TOPIC, Thrust(left=self.cmd[0], right=self.cmd[1]))
 
-    def stop(self) -> float:
+    def stop(self) -> None:
         self._stop.set()
         self._thread.join(2.0)
-        return time.monotonic()
+        assert not self._thread.is_alive(), "the control/thrust publisher did not stop"
+
+
+class PositionCount:
+    """Counts the GLOBAL_POSITION_INT messages the node's MAVLink link hands its reader
+    (the input each ``nav/odom`` comes from)."""
+
+    def __init__(self, link) -> None:  # noqa: ANN001 - services.vehicle.bridge.MavLink
+        self.n = 0
+        recv = link.recv
+
+        def counting(timeout: float = 0.1):  # noqa: ANN202
+            msg = recv(timeout)
+            if msg is not None and msg.get_type() == "GLOBAL_POSITION_INT":
+                self.n += 1
+            return msg
+
+        link.recv = counting
 
 
 @pytest.fixture
-def rig(memory_bus: Bus) -> Iterator[tuple[Bus, VehicleNode, list[Loop], int]]:
+def rig(memory_bus: Bus) -> Iterator[tuple[Bus, VehicleNode, list[Loop], int, PositionCount]]:
     port = free_port()
     loops = [Loop(port)]
     cfg = VehicleConfig(
         url=f"udpout:127.0.0.1:{port}", link_timeout_s=0.5, status_hz=5.0, health_hz=5.0
     )
     node = VehicleNode(memory_bus, cfg)
+    positions = PositionCount(node.link)  # before start: every one the node reads
     node.start()
     try:
-        yield memory_bus, node, loops, port
+        yield memory_bus, node, loops, port, positions
     finally:
         node.stop()
         for lp in loops:
@@ -101,7 +122,7 @@ def collect(bus: Bus, topic: str) -> list:
 
 
 def test_odom_status_commands_thrust_failsafe_and_reconnect(rig) -> None:  # noqa: ANN001
-    bus, node, loops, port = rig
+    bus, node, loops, port, positions = rig
     odoms: list[Odom] = collect(bus, Odom.TOPIC)
     status: list[VehicleStatus] = collect(bus, VehicleStatus.TOPIC)
     health: list[Health] = collect(bus, "health/vehicle")
@@ -121,9 +142,23 @@ def test_odom_status_commands_thrust_failsafe_and_reconnect(rig) -> None:  # noq
     assert o.v == pytest.approx(SPEED, abs=0.02)  # cm/s quantisation
     assert o.omega == pytest.approx(0.1, abs=1e-6)
     assert o.fix_ok and o.hdop == pytest.approx(1.3)
-    n0 = len(odoms)
-    time.sleep(1.0)
-    assert 7 <= len(odoms) - n0 <= 13  # one per GLOBAL_POSITION_INT (10 Hz)
+    # One nav/odom per GLOBAL_POSITION_INT (10 Hz): over the next 10 of them, every one
+    # the node read is accounted for exactly once (the ones before the origin as
+    # odom_no_origin), and each odom it published reached the bus.
+    c = node.counters
+
+    def accounted() -> int:
+        return c["nav/odom.published"] + c["odom_no_origin"] + c["odom_no_heading"]
+
+    g0, no_origin = positions.n, c["odom_no_origin"]
+    assert wait_for(lambda: positions.n >= g0 + 10 and accounted() == positions.n, 5.0), (
+        f"10 more GLOBAL_POSITION_INT read and each turned into one nav/odom within 5 s: "
+        f"read {positions.n - g0}, accounted {accounted()} of {positions.n}, {dict(c)}"
+    )
+    assert c["odom_no_origin"] == no_origin and c["odom_no_heading"] == 0
+    assert wait_for(lambda: len(odoms) == c["nav/odom.published"], 3.0), (
+        f"the {c['nav/odom.published']} published nav/odom on the bus within 3 s: {len(odoms)}"
+    )
 
     # commands
     ap = loops[0].ap
@@ -154,13 +189,20 @@ def test_odom_status_commands_thrust_failsafe_and_reconnect(rig) -> None:  # noq
                 return abs(lq - cmd[0]) <= QUANTUM and abs(rq - cmd[1]) <= QUANTUM
 
             assert wait_for(close, timeout=2.0), (cmd, ap.thrust())
+        stale_before = node.counters["stale_thrust"]  # read while the thrust is fresh
     finally:
-        t_stop = pub.stop()
-    stale_before = node.counters["stale_thrust"]
-    assert wait_for(lambda: ap.thrust() == (0.0, 0.0), timeout=2.0, step=0.01)
-    elapsed = time.monotonic() - t_stop
-    assert 0.3 <= elapsed <= 0.8, elapsed  # 0.5 s timeout + one 10 Hz tick + transport
-    assert wait_for(lambda: node.counters["stale_thrust"] == stale_before + 1, timeout=1.0)
+        pub.stop()
+    assert wait_for(lambda: ap.thrust() == (0.0, 0.0), timeout=2.0, step=0.01), (
+        f"neutral thrust at the autopilot within 2 s of stopping control/thrust: {ap.thrust()}"
+    )
+    # Not before the 0.5 s thrust timeout since the last command (it is timed from the
+    # node's receipt, which is after the publish). A lower bound only: an overloaded
+    # machine can only make it later; the upper bound is the 2 s wait above.
+    quiet = time.monotonic() - pub.t_last
+    assert quiet >= 0.5, quiet
+    assert wait_for(lambda: node.counters["stale_thrust"] == stale_before + 1, timeout=2.0), (
+        f"stale_thrust counted once within 2 s: {node.counters['stale_thrust'] - stale_before}"
+    )
     assert ap.armed and ap.mode == "MANUAL"  # neutral, not a mode change
 
     # autopilot gone: degraded, link_ok false, reconnect attempts
