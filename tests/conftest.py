@@ -24,6 +24,7 @@ from helpers import (
 )
 
 from common.bus import Bus, BusConfig
+from common.supervisor import die_with_parent
 
 
 @pytest.fixture
@@ -50,6 +51,7 @@ def router(vehicle: str) -> Iterator[str]:
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         cwd=ROOT,
+        preexec_fn=die_with_parent,
     )
     try:
         wait_port(port)

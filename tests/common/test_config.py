@@ -275,3 +275,19 @@ def test_int_literal_refuses_bool_and_float(value: object) -> None:
     # int fields refuse both.
     with pytest.raises(ConfigError, match="level"):
         config.from_dict(Levelled, {"level": value})
+
+
+def test_partial_nested_section_keeps_the_fields_own_defaults(tmp_path) -> None:  # noqa: ANN001
+    """`asv run router` with a TOML that sets only `[bus] vehicle` still listens on the
+    router default (RouterConfig.bus's default_factory), not BusConfig's empty list."""
+    from common.bus import DEFAULT_ROUTER
+    from common.router import RouterConfig
+
+    p = tmp_path / "router.toml"
+    p.write_text('[bus]\nvehicle = "x1"\n')
+    cfg = config.load(RouterConfig, p)
+    assert cfg.bus.mode == "router" and cfg.bus.listen == [DEFAULT_ROUTER]
+    assert cfg.bus.vehicle == "x1"
+    assert config.load(RouterConfig).bus.listen == [DEFAULT_ROUTER]
+    over = config.load(RouterConfig, p, {"bus": {"listen": ["tcp/127.0.0.1:9"]}})
+    assert over.bus.listen == ["tcp/127.0.0.1:9"] and over.bus.vehicle == "x1"

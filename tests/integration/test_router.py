@@ -11,6 +11,7 @@ from helpers import ROOT, child_env, run_asv, wait_for
 
 from common.bus import Bus, BusConfig
 from common.messages import ControlCmd, Odom, ReplanRequest
+from common.supervisor import die_with_parent
 
 
 def odom(x: float) -> Odom:
@@ -24,6 +25,7 @@ def test_two_processes_through_router(router: str, vehicle: str, client_bus: Bus
         stdout=subprocess.PIPE,
         text=True,
         cwd=ROOT,
+        preexec_fn=die_with_parent,
     )
     try:
         assert peer.stdout is not None and peer.stdout.readline().strip() == "ready"
@@ -89,6 +91,7 @@ def test_cli_topic_pub_echo_and_status(router: str, vehicle: str) -> None:
         stdout=subprocess.PIPE,
         text=True,
         cwd=ROOT,
+        preexec_fn=die_with_parent,
     )
     # `topic pub` waits until the echo's subscription is reachable (matching status).
     pub = run_asv(

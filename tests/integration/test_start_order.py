@@ -18,7 +18,7 @@ from helpers import ROOT, child_env, free_port, run_asv, stop_process, wait_for
 
 from common.bus import Bus, BusConfig
 from common.messages import ControlCmd, Health
-from common.supervisor import wait_listening
+from common.supervisor import die_with_parent, wait_listening
 from sim.stack import SimStack
 
 
@@ -29,6 +29,7 @@ def router_proc(ep: str, vehicle: str) -> subprocess.Popen:
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
         cwd=ROOT,
+        preexec_fn=die_with_parent,
     )
 
 
@@ -100,6 +101,7 @@ def test_service_started_3s_before_its_router_runs_once_it_comes(vehicle: str) -
         stderr=subprocess.PIPE,
         text=True,
         cwd=ROOT,
+        preexec_fn=die_with_parent,
     )
     router = bus = None
     try:
@@ -177,6 +179,7 @@ def test_asv_run_router_alone_accepts_a_client_on_7447(vehicle: str) -> None:
         stderr=subprocess.PIPE,
         text=True,
         cwd=ROOT,
+        preexec_fn=die_with_parent,
     )
     bus = None
     try:

@@ -15,7 +15,14 @@ from helpers import ROOT, child_env, free_port, wait_for
 from common.bus import Bus, BusConfig
 from common.config import ConfigError
 from common.messages import Health
-from common.supervisor import ProcessSpec, Stack, StackSection, Supervisor, load_stack
+from common.supervisor import (
+    ProcessSpec,
+    Stack,
+    StackSection,
+    Supervisor,
+    die_with_parent,
+    load_stack,
+)
 
 
 def write_stack(tmp_path: Path, vehicle: str, port: int, extra: str = "") -> Path:
@@ -47,6 +54,7 @@ def start_up(stack: Path, stderr: int = subprocess.DEVNULL) -> subprocess.Popen:
         stdout=subprocess.DEVNULL,
         stderr=stderr,
         text=True,
+        preexec_fn=die_with_parent,
     )
 
 
@@ -237,3 +245,20 @@ def test_bundled_sim_stack_runs_the_simulator() -> None:
     assert st.stack.router.startswith("tcp/127.0.0.1:")
     (sim,) = [p for p in st.process if p.name == "sim"]
     assert sim.run == "sim" and entry_point("sim") is not None
+
+
+def test_tcp_address_and_wait_listening() -> None:
+    import socket
+
+    from common.supervisor import tcp_address, wait_listening
+
+    assert tcp_address("tcp/127.0.0.1:7447") == ("127.0.0.1", 7447)
+    assert tcp_address("tcp/[::1]:7447") == ("::1", 7447)
+    assert tcp_address("udp/127.0.0.1:7447") is None and tcp_address("tcp/x") is None
+    port = free_port()
+    assert not wait_listening(f"tcp/127.0.0.1:{port}", 0.2)
+    assert not wait_listening(f"tcp/127.0.0.1:{port}", 30, alive=lambda: False)
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", port))
+        s.listen()
+        assert wait_listening(f"tcp/127.0.0.1:{port}", 5)
