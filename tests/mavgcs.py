@@ -27,6 +27,18 @@ class Gcs:
         self.beating = threading.Event()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._beat, daemon=True)
+        # ``sent`` counts the datagrams written (one MAVLink message each), by any thread:
+        # a receiver that has read ``sent`` packets has read everything sent before.
+        self.sent = 0
+        self._sent_lock = threading.Lock()
+        write = self.conn.write
+
+        def counted_write(buf: bytes) -> None:
+            with self._sent_lock:
+                write(buf)
+                self.sent += 1
+
+        self.conn.write = counted_write
 
     def heartbeat(self) -> None:
         self.mav.heartbeat_send(
@@ -96,7 +108,7 @@ class AutopilotLoop:
             t = time.monotonic()
             self.ap.poll(t)
             self.ap.update(t, self.nav)
-            time.sleep(0.005)
+            self._stop.wait(0.005)  # the loop's pace (~200 Hz), not a synchronisation
 
     def stop(self) -> None:
         self._stop.set()

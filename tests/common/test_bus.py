@@ -161,21 +161,28 @@ def test_sensor_topics_keep_only_the_latest(memory_bus: Bus) -> None:
     gate = threading.Event()
 
     def slow(m: OccupancyGrid) -> None:
-        gate.wait(2.0)
+        gate.wait(30.0)  # released by the test below (the bound only stops a broken test hanging)
         seen.append(m.origin_x)
 
     sub = memory_bus.subscribe("map/occupancy", slow)
     grid = np.full((4, 4), 128, np.uint8)
-    for i in range(20):
-        memory_bus.publish(
-            "map/occupancy",
-            OccupancyGrid(
-                origin_x=float(i), origin_y=0.0, resolution=0.5, width=4, height=4, prob=grid
-            ),
-        )
-    time.sleep(0.3)
-    gate.set()
-    assert wait_for(lambda: seen and seen[-1] == 19.0)
+    try:
+        for i in range(20):
+            memory_bus.publish(
+                "map/occupancy",
+                OccupancyGrid(
+                    origin_x=float(i), origin_y=0.0, resolution=0.5, width=4, height=4, prob=grid
+                ),
+            )
+        # While the callback is held at the gate, each arrival is decoded (at most the one
+        # now in the callback), superseded, or the one sample pending: all 20 have reached
+        # the subscription once 19 of them are received-or-superseded.
+        arrived = wait_for(lambda: sub.stats.received + sub.stats.superseded >= 19, timeout=10)
+        assert arrived, f"20 publishes not all at the subscription: {sub.stats}"
+        assert len(seen) == 0  # nothing got past the gate yet
+    finally:
+        gate.set()
+    assert wait_for(lambda: seen and seen[-1] == 19.0, timeout=10), f"19.0 never seen: {seen}"
     assert len(seen) < 20 and sub.stats.superseded > 0
     # Superseded samples are never decoded: each of the 20 is either delivered or superseded.
     assert sub.stats.received == len(seen)
@@ -246,13 +253,24 @@ def test_query_without_server_times_out(memory_bus: Bus) -> None:
 
 
 def test_memory_buses_are_isolated(vehicle: str) -> None:
+    """Two memory buses of the same vehicle never see each other's messages: each bus's
+    own subscriber gets its message, and the other's is checked only after a later message
+    it does receive (from its own bus) has arrived, so a leak would already be there."""
     a, b = Bus.memory(vehicle), Bus.memory(vehicle)
     try:
-        got: list[Odom] = []
-        b.subscribe("nav/odom", got.append)
-        a.publish("nav/odom", odom())
-        time.sleep(0.3)
-        assert got == []
+        got_a: list[float] = []
+        got_b: list[float] = []
+        a.subscribe("nav/odom", lambda m: got_a.append(m.x))
+        b.subscribe("nav/odom", lambda m: got_b.append(m.x))
+        a.publish("nav/odom", odom(1.0))
+        assert wait_for(lambda: got_a == [1.0]), f"a's own subscriber did not get 1.0: {got_a}"
+        b.publish("nav/odom", odom(2.0))
+        assert wait_for(lambda: 2.0 in got_b), f"b's own subscriber did not get 2.0: {got_b}"
+        assert got_b == [2.0]  # never a's 1.0, published (and delivered on a) before
+        a.publish("nav/odom", odom(3.0))
+        assert wait_for(lambda: 3.0 in got_a), f"a's own subscriber did not get 3.0: {got_a}"
+        assert got_a == [1.0, 3.0]  # never b's 2.0
+        assert list(a.peers()) == [] and list(b.peers()) == []
     finally:
         a.close()
         b.close()

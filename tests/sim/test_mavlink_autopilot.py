@@ -210,39 +210,104 @@ def test_pilot_steer_type_and_deadzone_synthetic_time() -> None:
 # ------------------------------------------------------------------ failsafe
 
 
+def read_all(ap: Autopilot, gcs: Gcs, now: float, timeout: float = 10.0) -> None:
+    """Poll ``ap`` at the synthetic time ``now`` until it has read every packet ``gcs`` sent."""
+
+    def done() -> bool:
+        ap.poll(now)
+        c = ap.counters
+        return c["rx"] + c["dropped"] + c["bad"] >= gcs.sent
+
+    assert wait_for(done, timeout), f"autopilot read not all {gcs.sent} packets: {ap.counters}"
+
+
+def test_gcs_heartbeat_loss_failsafe_hold() -> None:
+    """Synthetic time over the real link, so the timing is exact on any machine: HOLD comes
+    exactly ``failsafe_timeout_s`` after the last GCS heartbeat (autopilot clock), not before,
+    and not while heartbeats keep coming."""
+    ap, gcs = make(rates_hz=FAST_HB, failsafe_timeout_s=0.5, rc_timeout_s=5.0)
+    dt = 0.125  # heartbeat period; binary fractions keep the threshold comparisons exact
+    try:
+        gcs.heartbeat()
+        gcs.mav.command_long_send(1, 1, mav2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        gcs.mav.set_mode_send(1, mav2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mav2.ROVER_MODE_MANUAL)
+        gcs.rc(1500, 1900)
+        read_all(ap, gcs, 0.0)
+        assert ap.armed and ap.mode == "MANUAL"
+        assert ap.thrust(0.0) == pytest.approx((1.0, 1.0))
+
+        # Heartbeats for 2 s (four timeouts): no failsafe.
+        t = 0.0
+        for k in range(1, 17):
+            t = k * dt
+            gcs.heartbeat()
+            read_all(ap, gcs, t)
+            ap.update(t, sample())
+            assert ap.mode == "MANUAL" and not ap.failsafe_active, t
+        t_last = t  # the last heartbeat, as the autopilot stamped it
+
+        # Heartbeats stop: not yet at half the timeout, nor just before it ...
+        for t in (t_last + 0.25, t_last + 0.5 - 2**-10):
+            ap.update(t, sample())
+            read_all(ap, gcs, t)
+            assert ap.mode == "MANUAL" and not ap.failsafe_active, t - t_last
+            assert ap.thrust(t) == pytest.approx((1.0, 1.0))
+        # ... HOLD exactly at it.
+        t = t_last + 0.5
+        ap.update(t, sample())
+        assert ap.mode == "HOLD" and ap.failsafe_active
+        assert ap.thrust(t) == (0.0, 0.0)
+        t += dt  # the next HEARTBEAT is due
+        ap.update(t, sample())
+        hb = gcs.recv("HEARTBEAT", cond=lambda m: m.custom_mode == mav2.ROVER_MODE_HOLD)
+        assert hb.system_status == mav2.MAV_STATE_CRITICAL
+        assert ap.armed  # Rover's FS_ACTION Hold does not disarm
+
+        # heartbeats back: failsafe clears but the boat stays in HOLD, overrides or not ...
+        t_back = t
+        for k in range(1, 5):
+            t = t_back + k * dt
+            gcs.heartbeat()
+            gcs.rc(1500, 1900)
+            read_all(ap, gcs, t)
+            ap.update(t, sample())
+            assert not ap.failsafe_active, t
+            assert ap.mode == "HOLD" and ap.thrust(t) == (0.0, 0.0), t
+        # ... until the bridge changes mode
+        gcs.mav.set_mode_send(1, mav2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mav2.ROVER_MODE_MANUAL)
+        gcs.rc(1500, 1900)
+        read_all(ap, gcs, t)
+        ack = gcs.recv("COMMAND_ACK", cond=lambda m: m.command == 11)
+        assert ack.result == mav2.MAV_RESULT_ACCEPTED
+        assert ap.mode == "MANUAL" and ap.thrust(t) == pytest.approx((1.0, 1.0))
+    finally:
+        gcs.close()
+        ap.close()
+
+
 @pytest.mark.parametrize(
     "running", [{"failsafe_timeout_s": 0.5, "rc_timeout_s": 5.0}], indirect=True
 )
-def test_gcs_heartbeat_loss_failsafe_hold(running) -> None:  # noqa: ANN001
+def test_gcs_heartbeat_loss_failsafe_on_the_running_loop(running) -> None:  # noqa: ANN001
+    """The same failsafe on the monotonic clock of the running loop (its exact timing is
+    the synthetic test's): heartbeats stop -> HOLD, CRITICAL; back -> failsafe clears."""
     ap, gcs, _ = running
     gcs.recv("HEARTBEAT")
     assert gcs.command(mav2.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav2.MAV_RESULT_ACCEPTED
     assert gcs.set_mode(mav2.ROVER_MODE_MANUAL) == mav2.MAV_RESULT_ACCEPTED
     gcs.rc(1500, 1900)
-    assert wait_for(lambda: ap.thrust() == pytest.approx((1.0, 1.0)))
+    assert wait_for(lambda: ap.thrust() == pytest.approx((1.0, 1.0))), "full thrust never set"
 
     gcs.beating.clear()
-    t_stop = time.monotonic()
-    time.sleep(0.25)
-    assert ap.mode == "MANUAL"  # not yet: half the timeout
-    assert wait_for(lambda: ap.mode == "HOLD", timeout=3.0)
-    elapsed = time.monotonic() - t_stop
-    assert 0.4 <= elapsed <= 1.5
+    assert wait_for(lambda: ap.mode == "HOLD", timeout=10.0), "no HOLD after heartbeats stopped"
     assert ap.thrust() == (0.0, 0.0)
     hb = gcs.recv("HEARTBEAT", cond=lambda m: m.custom_mode == mav2.ROVER_MODE_HOLD)
     assert hb.system_status == mav2.MAV_STATE_CRITICAL
-    assert ap.armed  # Rover's FS_ACTION Hold does not disarm
-
-    # heartbeats back: failsafe clears but the boat stays in HOLD ...
     gcs.start_heartbeats()
-    assert wait_for(lambda: not ap.failsafe_active, timeout=2.0)
+    assert wait_for(lambda: not ap.failsafe_active, timeout=10.0), "failsafe never cleared"
     gcs.rc(1500, 1900)
-    time.sleep(0.3)
+    gcs.barrier()  # the override has been handled
     assert ap.mode == "HOLD" and ap.thrust() == (0.0, 0.0)
-    # ... until the bridge changes mode
-    assert gcs.set_mode(mav2.ROVER_MODE_MANUAL) == mav2.MAV_RESULT_ACCEPTED
-    gcs.rc(1500, 1900)
-    assert wait_for(lambda: ap.thrust() == pytest.approx((1.0, 1.0)))
 
 
 # ------------------------------------------------------------ servo, battery
@@ -309,21 +374,36 @@ def test_link_down_sends_nothing_and_drops_input(running) -> None:  # noqa: ANN0
     ap, gcs, _ = running
     gcs.recv("GLOBAL_POSITION_INT")
     ap.link_down = True
-    time.sleep(0.1)
+    # A packet dropped means a poll has seen link_down: the loop sends nothing from then
+    # on, and whatever it sent before is already in our socket (one thread, loopback).
+    d0 = ap.counters["dropped"]
+    assert wait_for(lambda: ap.counters["dropped"] > d0, timeout=10.0), "no packet dropped"
     gcs.drain()
-    dropped = ap.counters["dropped"]
+    tx, dropped = ap.counters["tx"], ap.counters["dropped"]
     gcs.mav.command_long_send(1, 1, mav2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
-    t_end = time.monotonic() + 1.2
+    n_sent = gcs.sent
+
+    def read() -> int:
+        return ap.counters["rx"] + ap.counters["dropped"] + ap.counters["bad"]
+
+    assert wait_for(lambda: read() >= n_sent, timeout=10.0), "the ARM command was never read"
+    assert not ap.armed
+    assert ap.counters["dropped"] > dropped  # the command (and maybe our heartbeats)
+    # Listen 1.2 s and until 3 more heartbeats were dropped (so the loop ran on for at
+    # least 0.2 s of its own clock, with telemetry due): nothing comes.
+    d_cmd = ap.counters["dropped"]
+    t_min, t_max = time.monotonic() + 1.2, time.monotonic() + 15.0
     got = []
-    while (left := t_end - time.monotonic()) > 0:
-        m = gcs.conn.recv_match(blocking=True, timeout=left)
+    while time.monotonic() < t_min or ap.counters["dropped"] < d_cmd + 3:
+        assert time.monotonic() < t_max, f"the loop stopped reading: {ap.counters}"
+        m = gcs.conn.recv_match(blocking=True, timeout=0.1)
         if m is not None:
             got.append(m.get_type())
     assert got == []
+    assert ap.counters["tx"] == tx
     assert not ap.armed
-    assert ap.counters["dropped"] > dropped  # the command and our heartbeats
     ap.link_down = False
-    assert gcs.recv("GLOBAL_POSITION_INT", timeout=1.0)
+    assert gcs.recv("GLOBAL_POSITION_INT", timeout=5.0)
     assert gcs.command(mav2.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav2.MAV_RESULT_ACCEPTED
 
 

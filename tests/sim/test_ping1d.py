@@ -3,12 +3,13 @@ client over real UDP on 127.0.0.1."""
 
 from __future__ import annotations
 
+import itertools
 import time
 
 import numpy as np
 import pytest
 from brping import Ping1D, definitions
-from helpers import free_port
+from helpers import free_port, wait_for
 
 from common.geo import Origin
 from mission.graph import MissionGraph
@@ -45,16 +46,32 @@ def test_stock_client_reads_the_depth(emulator: Ping1DEmulator) -> None:
     dev = connect(emulator.port)
     assert dev.initialize()
     truth_mm = (DEPTH - CFG.ping1d_mount_depth_m) * 1000
-    pings = set()
-    for _ in range(3):
+    interval = 0.1  # the device's ping interval (device s = wall s at time_scale 1)
+    readings: list[tuple[float, dict, float]] = []  # (request sent, reply, reply received)
+
+    def distance() -> dict:
+        t0 = time.monotonic()
         d = dev.get_distance()
         assert d is not None
+        readings.append((t0, d, time.monotonic()))
+        return d
+
+    distance()
+    for _ in range(2):  # wait for the next ping, asking again after each interval
+        last = readings[-1][1]["ping_number"]
+        new_ping = wait_for(
+            lambda last=last: distance()["ping_number"] > last, timeout=10.0, step=interval + 0.01
+        )
+        assert new_ping, f"no ping after ping {last}"
+    pings = [d["ping_number"] for _, d, _ in readings]
+    assert len(set(pings)) == 3 and pings == sorted(pings)
+    for (_, a, a1), (b0, b, _) in itertools.pairwise(readings):
+        if b0 - a1 >= interval:  # asked an interval after the last reply: a new ping
+            assert b["ping_number"] > a["ping_number"], (b0 - a1, a, b)
+    for _, d, _ in readings:  # every reading, of whichever ping, is a good one
         assert abs(d["distance"] - truth_mm) <= 0.05 * truth_mm
         assert 0 <= d["confidence"] <= 100 and d["confidence"] > 80
         assert d["scan_start"] <= d["distance"] <= d["scan_start"] + d["scan_length"]
-        pings.add(d["ping_number"])
-        time.sleep(0.11)  # > ping interval (100 ms): a new ping each time
-    assert len(pings) == 3
     assert dev.get_device_id() is not None
     assert dev.get_general_info()["mode_auto"] == 1
     assert dev.get_device_information()["device_type"] == 1

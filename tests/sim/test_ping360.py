@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import socket
+import threading
 import time
 
 import numpy as np
@@ -191,12 +192,17 @@ def test_dropout_times_out_then_recovers(emulator: Ping360Emulator) -> None:
     dev = client(emulator.port)
     assert dev.initialize()
     emulator.dropout = True
+    dropped = emulator.dropped
     t0 = time.monotonic()
     assert ping(dev, 5, timeout=0.3) is None
     assert time.monotonic() - t0 >= 0.3
     assert dev.request(definitions.COMMON_PROTOCOL_VERSION, 0.2) is None
+    # Both requests reached the device and were dropped there (none is left to answer).
+    assert wait_for(lambda: emulator.dropped >= dropped + 2, 10.0), (
+        f"the two requests were not dropped: dropped {emulator.dropped - dropped}"
+    )
+    assert emulator.dropped == dropped + 2
     emulator.dropout = False
-    time.sleep(0.1)
     dev.read()  # drain
     assert ping(dev, 5) is not None
 
@@ -226,11 +232,20 @@ def test_out_of_range_settings_are_nacked(emulator: Ping360Emulator) -> None:
 
 
 def test_stop_is_prompt_and_idle_is_cheap() -> None:
+    before = set(threading.enumerate())
     em = Ping360Emulator(lambda *a: np.zeros(a[1], np.uint8), port=free_port(), time_scale=1.0)
     em.start()
-    c0 = time.process_time()
+    (loop,) = (t for t in threading.enumerate() if t not in before)  # the device's thread
+    cpu = time.pthread_getcpuclockid(loop.ident)
+    # A measurement, not a synchronisation: the CPU the idle device's own thread uses over
+    # 0.5 s of wall time. A loaded machine can only give that thread less CPU, not more,
+    # and other threads of this process do not count.
+    c0 = time.clock_gettime(cpu)
     time.sleep(0.5)
-    assert time.process_time() - c0 < 0.1
+    used = time.clock_gettime(cpu) - c0
+    assert used < 0.1, f"idle device thread used {used:.3f} s CPU in 0.5 s"
+    assert loop.is_alive()
     t0 = time.monotonic()
     em.stop()
     assert time.monotonic() - t0 < 0.5
+    assert not loop.is_alive()  # stopped, not left behind by the join timeout

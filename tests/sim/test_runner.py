@@ -49,7 +49,7 @@ class RealTime:
             now = time.monotonic()
             self.sim.step(now - last, now)
             last = now
-            time.sleep(0.01)
+            self._stop.wait(0.01)  # the stepper's pace, not a synchronisation
 
     def stop(self) -> None:
         self._stop.set()
@@ -72,12 +72,15 @@ def running(world) -> Iterator[tuple[Simulation, Gcs]]:
         sim.close()
 
 
-def drive(sim: Simulation, gcs: Gcs, rc: tuple[int, int], sim_s: float) -> None:
-    """Send an RC override at 10 Hz (wall) until the simulation has advanced ``sim_s``."""
-    t_end = sim.t + sim_s
+def drive(sim: Simulation, gcs: Gcs, rc: tuple[int, int], sim_s: float, hz: float = 10.0) -> int:
+    """Send an RC override at ``hz`` (wall) until the simulation has advanced ``sim_s``;
+    returns how many were sent."""
+    t_end, n = sim.t + sim_s, 0
     while sim.t < t_end:
         gcs.rc(*rc)
-        time.sleep(0.1)  # the override's send rate, not a synchronisation
+        n += 1
+        time.sleep(1.0 / hz)  # the override's send rate, not a synchronisation
+    return n
 
 
 def test_client_arms_overrides_and_the_boat_moves_the_right_way(running) -> None:
@@ -113,11 +116,15 @@ def test_override_from_another_system_is_ignored(running, world) -> None:
     other = Gcs(port, sysid=200)
     try:
         x0, y0, _ = sim.pose()
-        for _ in range(20):
-            other.rc(1500, 1900)
-            time.sleep(0.05)
+        ignored = sim.autopilot.counters["ignored_sysid"]
+        # Full throttle from system 200 at 20 Hz for 1 s of *simulated* time (the loaded
+        # machine's wall time does not matter), then until the autopilot has read them all.
+        n = drive(sim, other, (1500, 1900), 1.0, hz=20.0)
+        assert wait_for(lambda: sim.autopilot.counters["ignored_sysid"] - ignored >= n, 10.0), (
+            f"{n} overrides sent, {sim.autopilot.counters['ignored_sysid'] - ignored} ignored"
+        )
+        assert sim.autopilot.counters["ignored_sysid"] - ignored == n
         assert sim.autopilot.thrust() == (0.0, 0.0)
-        assert sim.autopilot.counters["ignored_sysid"] >= 10
         x1, y1, _ = sim.pose()
         assert math.hypot(x1 - x0, y1 - y0) < 0.05
     finally:
