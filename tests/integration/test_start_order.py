@@ -217,3 +217,36 @@ def test_tools_without_router_say_so_and_exit_2(args: tuple[str, ...], tmp_path)
     assert r.returncode == 2, (r.returncode, r.stdout, r.stderr)
     assert f"router {ep} unreachable" in r.stderr, r.stderr
     assert not (tmp_path / "never.png").exists()
+
+
+def test_service_health_says_waiting_for_router_until_it_comes(vehicle: str) -> None:
+    """In process: a Service on a client bus whose router is not there yet reports it in
+    health (degraded, keeping its own message), and is ok once the router is up."""
+    from common.service import Service
+
+    class Idle(Service):
+        name = "idle"
+
+        def setup(self) -> None:
+            self.set_status("ok", "")
+
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    bus = Bus(BusConfig(mode="client", connect=[ep], vehicle=vehicle))
+    svc = Idle(bus)
+    router = None
+    try:
+        h = svc.health()
+        assert h.status == "degraded" and h.message == f"waiting for router {ep}"
+        svc.set_status("failed", "device gone")
+        h = svc.health()
+        assert h.status == "failed" and h.message == f"waiting for router {ep}; device gone"
+        svc.set_status("ok", "")
+        router = router_proc(ep, vehicle)
+        assert bus.wait_connected(20), "never reached the router"
+        h = svc.health()
+        assert h.status == "ok" and h.message == ""
+    finally:
+        svc.stop()
+        bus.close()
+        if router is not None:
+            stop_process(router)
