@@ -65,7 +65,7 @@ def measure(camera: bool) -> dict:
             f'[sim.devices]\nmavlink_endpoint = "udpin:127.0.0.1:{ports["mav"]}"\n'
             f"ping360_port = {ports['p360']}\nping1d_port = {ports['p1d']}\n"
         )
-        py = [sys.executable, "-m", "common.cli", "run"]
+        py = [sys.executable, "-m", "asv_cli", "run"]
         try:
             procs.append(
                 subprocess.Popen(

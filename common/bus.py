@@ -34,6 +34,7 @@ topic is reachable.
 
 from __future__ import annotations
 
+import argparse
 import collections
 import inspect
 import json
@@ -652,3 +653,38 @@ class Bus:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+# -- command-line options (every process and tool that joins the bus) -------------------
+def add_bus_args(ap: argparse.ArgumentParser, wait: bool = True) -> None:
+    """``--vehicle``, ``--connect`` (repeatable) and, for tools, ``--wait S``: the one
+    definition of the bus options (services via ``common.service``, tools via
+    :func:`client_from_args`)."""
+    ap.add_argument("--vehicle", default="", help="vehicle id (default $ASV_VEHICLE or heron)")
+    ap.add_argument(
+        "--connect",
+        action="append",
+        default=None,
+        help=f"Zenoh endpoint (repeatable; default ${ENV_CONNECT} or the local router "
+        f"{DEFAULT_ROUTER})",
+    )
+    if wait:
+        ap.add_argument(
+            "--wait",
+            type=float,
+            default=5.0,
+            metavar="S",
+            help="wait up to S seconds for the router, then say it is unreachable (exit 2)",
+        )
+
+
+def client_from_args(args: argparse.Namespace) -> Bus:
+    """A client Bus from :func:`add_bus_args` options, connected to its router within
+    ``--wait`` seconds; ``BusError`` naming the router otherwise."""
+    bus = Bus(BusConfig(mode="client", connect=args.connect or [], vehicle=args.vehicle))
+    try:
+        bus.require_connected(getattr(args, "wait", 5.0))
+    except BusError:
+        bus.close()
+        raise
+    return bus

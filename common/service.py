@@ -39,7 +39,7 @@ from pathlib import Path
 from typing import Any, ClassVar, Literal, TypeVar
 
 from common import clock
-from common.bus import Bus, BusConfig, BusError, Subscription
+from common.bus import Bus, BusConfig, BusError, Subscription, add_bus_args
 from common.config import ConfigError, load
 from common.messages import Health, Message, MessageError, Reply
 
@@ -274,13 +274,7 @@ def setup_logging(name: str, level: str = "INFO") -> None:
 def service_argparser(name: str, description: str | None = None) -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog=f"asv run {name}", description=description)
     ap.add_argument("--config", type=Path, default=None, help="TOML file overriding defaults")
-    ap.add_argument("--vehicle", default="", help="vehicle id (default $ASV_VEHICLE or heron)")
-    ap.add_argument(
-        "--connect",
-        action="append",
-        default=None,
-        help="Zenoh endpoint to connect to (repeatable; default the local router)",
-    )
+    add_bus_args(ap, wait=False)  # a service waits for its router as long as it takes
     ap.add_argument("--log-level", default=None, help="DEBUG, INFO, WARNING, ...")
     return ap
 

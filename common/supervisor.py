@@ -131,7 +131,7 @@ def load_stack(path: str | Path) -> Stack:
 
 def asv_command(*args: str) -> list[str]:
     """The command line of ``asv ARGS`` with this interpreter (works without PATH)."""
-    return [sys.executable, "-m", "common.cli", *args]
+    return [sys.executable, "-m", "asv_cli", *args]
 
 
 _PR_SET_PDEATHSIG = 1

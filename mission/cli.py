@@ -30,39 +30,14 @@ from typing import Any
 from common.fileio import atomic_write_json
 from mission.graph import GraphError, MissionGraph, load_instances
 from mission.pcctp import SolverConfig, SolverError, solve
+from mission.policy import policy_document
 
-POLICY_VERSION = 1
 SUBTOOLS = {
     "show": "mission.show",
     "water": "mission.satellite",
     "synth": "mission.synth",
     "build": "mission.lakegraph",
 }
-
-
-def policy_document(
-    graph: MissionGraph, sol: Any, pol: dict[str, Any] | None = None
-) -> dict[str, Any]:
-    """The policy file: version, graph inline, costs, solver counters and the DAG.
-
-    ``pol`` (from ``mission.anytime``) replaces the solver's own when the search was cut
-    short: its expected cost is then an upper bound and ``lower_bound`` the proven bound.
-    """
-    pol = pol if pol is not None else sol.policy()
-    return {
-        "version": POLICY_VERSION,
-        "graph": graph.to_dict(),
-        "expected_cost": pol["expected_cost"],
-        "lower_bound": pol["lower_bound"],
-        "solver": {
-            "name": "pcctp-ao*" if sol.status == "ok" else "pcctp-ao*+tsp-completion",
-            "expansions": sol.expansions,
-            "states": sol.states,
-            "seconds": sol.seconds,
-        },
-        "root": pol["root"],
-        "nodes": pol["nodes"],
-    }
 
 
 def cmd_solve(args: argparse.Namespace) -> int:
@@ -299,6 +274,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--json", action="store_true", help="compact JSON")
     e.add_argument("--time-limit", type=float, default=60.0, help="solver seconds")
     e.set_defaults(fn=cmd_eval)
+    sub.add_parser(
+        "build", help="water probability GeoTIFF → stochastic mission graph (asv mission build -h)"
+    )
     sub.add_parser("show", help="plot a graph or a policy (asv mission show -h)")
     sub.add_parser("water", help="Sentinel-2 scenes → water probability GeoTIFF (-h)")
     sub.add_parser("synth", help="a synthetic Sentinel-2 L2A stack of a lake, with truth (-h)")

@@ -1,6 +1,6 @@
 """Policy files (DESIGN "Files", ``*.policy.json``): load, validate, save, inspect, render.
 
-A policy file is what ``asv mission solve`` writes (:func:`mission.cli.policy_document`):
+A policy file is what ``asv mission solve`` writes (:func:`policy_document`):
 the mission graph inline, the expected cost, the solver's counters and the optimal
 policy as a DAG of nodes with ids:
 
@@ -413,3 +413,28 @@ def render_text(policy: Policy) -> str:
 
     branch(policy.root, "", "")
     return "\n".join(lines) + "\n"
+
+
+def policy_document(
+    graph: MissionGraph, sol: Any, pol: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """The policy file: version, graph inline, costs, solver counters and the DAG.
+
+    ``pol`` (from ``mission.anytime``) replaces the solver's own when the search was cut
+    short: its expected cost is then an upper bound and ``lower_bound`` the proven bound.
+    """
+    pol = pol if pol is not None else sol.policy()
+    return {
+        "version": POLICY_VERSION,
+        "graph": graph.to_dict(),
+        "expected_cost": pol["expected_cost"],
+        "lower_bound": pol["lower_bound"],
+        "solver": {
+            "name": "pcctp-ao*" if sol.status == "ok" else "pcctp-ao*+tsp-completion",
+            "expansions": sol.expansions,
+            "states": sol.states,
+            "seconds": sol.seconds,
+        },
+        "root": pol["root"],
+        "nodes": pol["nodes"],
+    }

@@ -46,7 +46,7 @@ def router(vehicle: str) -> Iterator[str]:
     port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "common.cli", "run", "router", "--listen", ep, "--vehicle", vehicle],
+        [sys.executable, "-m", "asv_cli", "run", "router", "--listen", ep, "--vehicle", vehicle],
         env=child_env(),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,

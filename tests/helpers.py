@@ -80,7 +80,7 @@ def run_asv(*args: str, env: dict[str, str] | None = None, timeout: float = 60.0
     import sys
 
     return subprocess.run(
-        [sys.executable, "-m", "common.cli", *args],
+        [sys.executable, "-m", "asv_cli", *args],
         env=env if env is not None else child_env(),
         capture_output=True,
         text=True,

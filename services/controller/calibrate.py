@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from common import clock
-from common.bus import Bus, BusConfig, BusError
+from common.bus import Bus, BusError, add_bus_args, client_from_args
 from common.messages import Odom, Thrust, VehicleCommand, VehicleStatus
 from services.controller.thrust_model import fit_gains, save_gains
 
@@ -153,8 +153,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         prog="asv controller calibrate", description=__doc__.splitlines()[0]
     )
     ap.add_argument("--sim", action="store_true", help="start a simulator stack and use it")
-    ap.add_argument("--connect", default=None, help="router endpoint (default $ASV_ZENOH_CONNECT)")
-    ap.add_argument("--vehicle", default="", help="vehicle id (default $ASV_VEHICLE or heron)")
+    add_bus_args(ap)
     ap.add_argument("-o", "--output", type=Path, default=DEFAULT_OUT)
     ap.add_argument("--settle", type=float, default=6.0, help="seconds per step before measuring")
     ap.add_argument("--measure", type=float, default=4.0, help="seconds averaged per step")
@@ -170,10 +169,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             with SimStack("tracking", services=("vehicle",), time_scale=4.0) as st:
                 calibrate(st.client(), a.output, a.settle, a.measure, log)
         else:
-            cfg = BusConfig(mode="client", connect=[a.connect] if a.connect else [])
-            if a.vehicle:
-                cfg.vehicle = a.vehicle
-            with Bus(cfg) as bus:
+            with client_from_args(a) as bus:
                 calibrate(bus, a.output, a.settle, a.measure, log)
     except (CalibrationError, BusError, ValueError) as e:
         print(f"asv controller calibrate: {e}", file=sys.stderr)

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from common.cli import bus_args, open_bus
+from common.bus import add_bus_args, client_from_args
 from common.messages import GlobalPath, LocalPath, Message, OccupancyGrid, Odom
 
 USAGE = "usage: asv map snapshot [-o map.png] [--timeout S] (see asv map snapshot --help)"
@@ -181,7 +181,7 @@ def _parser() -> argparse.ArgumentParser:
     sp.add_argument(
         "--settle", type=float, default=1.5, help="then wait up to this for odom/paths (s)"
     )
-    bus_args(sp)
+    add_bus_args(sp)
     return ap
 
 
@@ -194,7 +194,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from common.bus import BusError
 
     try:
-        bus = open_bus(args)
+        bus = client_from_args(args)
     except BusError as e:
         print(f"asv map snapshot: {e}", file=sys.stderr)
         return 2

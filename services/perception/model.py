@@ -5,9 +5,10 @@ Architecture (``ARCH`` = ``"ewasr-lite"``, ``ARCH_VERSION``): an efficient WaSR
 binary water/not-water, trained from scratch on CPU:
 
 * **Encoder** -- a ResNet-like backbone, BasicBlocks with BatchNorm + ReLU:
-  stem (3x3 stride-2 convolution, 1/2 of the input), then four stages at 1/4, 1/8,
-  1/16 and 1/32 of the input with ``widths`` channels (default 32/64/128/192); most
-  parameters sit in the cheap low-resolution stages.
+  stem (3x3 stride-2 convolution to ``STEM_WIDTH`` = 16 channels, 1/2 of the input),
+  then four stages at 1/4, 1/8, 1/16 and 1/32 of the input with ``widths`` channels
+  (``DEFAULT_WIDTHS`` = 32/64/128/160); most parameters sit in the cheap
+  low-resolution stages.
 * **Scene context** on the 1/32 features: a *spatial refinement module* (SRM: a
   PoolFormer/MetaFormer-style token mixer -- average pooling over 3x3 and over the
   whole frame, then a 1x1 MLP, residual) and a *channel refinement module* (CRM:
@@ -15,8 +16,9 @@ binary water/not-water, trained from scratch on CPU:
   vector from global pooling).
 * **Light decoder** -- at each scale the upsampled deeper features are fused with the
   encoder's skip by a *feature fusion module* (FFM: concatenate, 3x3 conv, channel
-  attention with a residual; as in WaSR/BiSeNet) down to 1/4, then a thin 1/2-scale
-  fusion with the stem's features and a 1x1 head: one water logit per pixel at 1/2
+  attention with a residual; as in WaSR/BiSeNet; 64 channels at 1/16,
+  ``DECODER_WIDTH`` = 32 at 1/8 and 1/4) down to 1/4, then a thin 1/2-scale
+  fusion with the stem's features (32 channels) and a 1x1 head: one water logit per pixel at 1/2
   of the input, upsampled bilinearly.
 
 Input: RGB float in [0, 1] at ``INPUT_W`` x ``INPUT_H`` = 320 x 180 (N, 3, 180, 320);

@@ -384,7 +384,7 @@ def test_process_with_scale_but_no_epoch_refuses_to_start() -> None:
     env = child_env(ASV_TIME_SCALE="4", ASV_ZENOH_CONNECT="tcp/127.0.0.1:1")
     assert "ASV_EPOCH" not in env
     out = subprocess.run(
-        [sys.executable, "-m", "common.cli", "status", "--once", "0.1"],
+        [sys.executable, "-m", "asv_cli", "status", "--once", "0.1"],
         env=env,
         cwd=ROOT,
         capture_output=True,
@@ -401,7 +401,7 @@ def test_process_with_scale_and_epoch_gets_past_clock_check() -> None:
         ASV_TIME_SCALE="4", ASV_EPOCH=f"{time.time():.3f}", ASV_ZENOH_CONNECT="tcp/127.0.0.1:1"
     )
     out = subprocess.run(
-        [sys.executable, "-m", "common.cli", "status", "--once", "0.1"],
+        [sys.executable, "-m", "asv_cli", "status", "--once", "0.1"],
         env=env,
         cwd=ROOT,
         capture_output=True,

@@ -84,7 +84,7 @@ def test_vehicles_do_not_cross_talk(router: str, vehicle: str) -> None:
 
 def test_cli_topic_pub_echo_and_status(router: str, vehicle: str) -> None:
     env = child_env(ASV_ZENOH_CONNECT=router, ASV_VEHICLE=vehicle)
-    asv = [sys.executable, "-m", "common.cli"]
+    asv = [sys.executable, "-m", "asv_cli"]
     echo = subprocess.Popen(
         [*asv, "topic", "echo", "control/thrust", "--count", "1", "--timeout", "30"],
         env=env,

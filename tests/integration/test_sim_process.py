@@ -32,7 +32,7 @@ ping1d_port = {ports["p1d"]}
         [
             sys.executable,
             "-m",
-            "common.cli",
+            "asv_cli",
             "run",
             "sim",
             "--config",
@@ -91,7 +91,7 @@ def test_sim_refuses_a_bad_scenario(tmp_path: Path) -> None:
     bad = tmp_path / "bad.toml"
     bad.write_text('[[obstacle]]\nkind = "whale"\n')
     r = subprocess.run(
-        [sys.executable, "-m", "common.cli", "run", "sim", "--scenario", str(bad)],
+        [sys.executable, "-m", "asv_cli", "run", "sim", "--scenario", str(bad)],
         env=child_env(),
         cwd=ROOT,
         capture_output=True,

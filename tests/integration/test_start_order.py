@@ -24,7 +24,7 @@ from sim.stack import SimStack
 
 def router_proc(ep: str, vehicle: str) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "common.cli", "run", "router", "--listen", ep, "--vehicle", vehicle],
+        [sys.executable, "-m", "asv_cli", "run", "router", "--listen", ep, "--vehicle", vehicle],
         env=child_env(),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
@@ -95,7 +95,7 @@ def test_service_started_3s_before_its_router_runs_once_it_comes(vehicle: str) -
     env = child_env(ASV_ZENOH_CONNECT=ep, ASV_VEHICLE=vehicle)
     t0 = time.monotonic()
     svc = subprocess.Popen(
-        [sys.executable, "-m", "common.cli", "run", "controller"],
+        [sys.executable, "-m", "asv_cli", "run", "controller"],
         env=env,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
@@ -173,7 +173,7 @@ def test_asv_run_router_alone_accepts_a_client_on_7447(vehicle: str) -> None:
     if not _port_free(7447):
         pytest.skip("127.0.0.1:7447 is in use on this machine (a running asv stack?)")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "common.cli", "run", "router", "--vehicle", vehicle],
+        [sys.executable, "-m", "asv_cli", "run", "router", "--vehicle", vehicle],
         env=child_env(),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,

@@ -48,7 +48,7 @@ cmd = ["{sys.executable}", "{ROOT / "tests/fixtures/ticker.py"}"]
 def start_up(stack: Path, stderr: int = subprocess.DEVNULL) -> subprocess.Popen:
     """`asv up --stack STACK` as a child process."""
     return subprocess.Popen(
-        [sys.executable, "-m", "common.cli", "up", "--stack", str(stack)],
+        [sys.executable, "-m", "asv_cli", "up", "--stack", str(stack)],
         env=child_env(),
         cwd=ROOT,
         stdout=subprocess.DEVNULL,
@@ -239,7 +239,7 @@ def test_bundled_stack_loads() -> None:
 
 
 def test_bundled_sim_stack_runs_the_simulator() -> None:
-    from common.cli import entry_point
+    from asv_cli import entry_point
 
     st = load_stack(ROOT / "common/stacks/sim.toml")
     assert st.stack.router.startswith("tcp/127.0.0.1:")

@@ -9,10 +9,9 @@ import pytest
 
 from mission import evaluate, oracle
 from mission.anytime import anytime_policy, policy_expected_cost
-from mission.cli import policy_document
 from mission.graph import MissionGraph
 from mission.pcctp import SolverConfig, solve
-from mission.policy import Policy
+from mission.policy import Policy, policy_document
 
 
 def random_graph(rng: random.Random) -> MissionGraph:

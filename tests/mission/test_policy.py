@@ -10,10 +10,9 @@ from typing import Any
 import pytest
 from helpers import run_asv
 
-from mission.cli import policy_document
 from mission.graph import MissionGraph
 from mission.pcctp import solve
-from mission.policy import SCHEMA_PATH, Policy, PolicyError, render_text
+from mission.policy import SCHEMA_PATH, Policy, PolicyError, policy_document, render_text
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLE = ROOT / "mission" / "examples" / "lake.graph.json"

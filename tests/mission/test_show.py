@@ -12,10 +12,9 @@ from matplotlib import image as mpimg
 from matplotlib import pyplot as plt
 
 from mission import show
-from mission.cli import policy_document
 from mission.graph import MissionGraph
 from mission.pcctp import solve
-from mission.policy import Policy
+from mission.policy import Policy, policy_document
 
 # Start 0, targets 1 and 2; a pinch 0–1 (p 0.5) with a long detour 0–3–1, a windy 1–2.
 GRAPH = {

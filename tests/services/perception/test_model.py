@@ -111,3 +111,25 @@ def test_committed_weights() -> None:
     assert meta["arch"] == ARCH and meta["arch_version"] == ARCH_VERSION
     m = load_weights(DEFAULT_WEIGHTS)
     assert m.input_size == (INPUT_W, INPUT_H)
+
+
+def test_docstring_widths_are_the_codes() -> None:
+    """The module docstring's channel widths are those the network really has."""
+    import re
+
+    from services.perception import model as m
+
+    doc = " ".join(m.__doc__.split())
+    stages = re.search(r"DEFAULT_WIDTHS`` = (\d+)/(\d+)/(\d+)/(\d+)", doc)
+    assert stages and tuple(int(w) for w in stages.groups()) == m.DEFAULT_WIDTHS
+    net = m.EWaSRLite()
+    built = tuple(
+        [mod for mod in layer.modules() if isinstance(mod, torch.nn.Conv2d)][-1].out_channels
+        for layer in (net.layer1, net.layer2, net.layer3, net.layer4)
+    )
+    assert built == m.DEFAULT_WIDTHS
+    assert re.search(rf"``STEM_WIDTH`` = {m.STEM_WIDTH} channels", doc)
+    assert net.stem[0].out_channels == m.STEM_WIDTH
+    assert re.search(rf"``DECODER_WIDTH`` = {m.DECODER_WIDTH} at 1/8", doc)
+    fuse = [c for c in net.ffm2.modules() if isinstance(c, torch.nn.Conv2d)][0]  # the 3x3
+    assert fuse.kernel_size == (3, 3) and fuse.out_channels == m.DECODER_WIDTH

@@ -67,7 +67,7 @@ def test_bad_config_is_refused_naming_the_key(tmp_path: Path, text: str, key: st
 
 
 def test_entry_point() -> None:
-    from common.cli import entry_point
+    from asv_cli import entry_point
 
     assert entry_point("sonar") is main
 

@@ -230,7 +230,7 @@ def test_odom_status_commands_thrust_failsafe_and_reconnect(rig) -> None:  # noq
 
 
 def test_entry_point_and_refused_config(tmp_path) -> None:  # noqa: ANN001
-    from common.cli import entry_point
+    from asv_cli import entry_point
 
     assert entry_point("vehicle") is main
     bad = tmp_path / "v.toml"

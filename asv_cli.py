@@ -1,0 +1,197 @@
+"""The ``asv`` command (DESIGN "Commands"), assembled from the subcommands each package
+offers; the one module above every package (``common/`` imports nothing above it).
+
+    asv run router|sim|<service> [flags]   one process (systemd units call this)
+    asv up --stack FILE [--host H] ...     supervised stack              (common.cli)
+    asv status [--once S]                  live table of health/*        (common.cli)
+    asv topic list|echo|hz|pub ...         inspect the bus               (common.cli)
+    asv mission ...                        offline mission planning      (mission.cli)
+    asv sim ...                            simulator tools               (sim.cli)
+    asv perception ...                     train, eval, audit, export    (services.perception.cli)
+    asv controller ...                     thrust-model calibration      (services.controller.cli)
+    asv map ...                            occupancy-grid snapshot       (services.mapper.cli)
+    asv demo                               the main job (see README)
+
+Bus flags (``--vehicle``, ``--connect``, ``--wait``) default to ``$ASV_VEHICLE`` and
+``$ASV_ZENOH_CONNECT`` or the local router ``tcp/127.0.0.1:7447``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import importlib.util
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+SERVICES = (
+    "executor",
+    "perception",
+    "sonar",
+    "mapper",
+    "planner",
+    "controller",
+    "vehicle",
+    "webui",
+)
+# `asv GROUP ...` → MODULE.main(argv): each package's own tool group, imported when asked for.
+GROUPS = {
+    "mission": ("mission.cli", "offline mission planning: water, build, solve, show, bench, eval"),
+    "sim": ("sim.cli", "simulator tools: render camera frames, depth and masks"),
+    "perception": ("services.perception.cli", "water segmentation: train, eval, audit, export"),
+    "controller": ("services.controller.cli", "thrust-model calibration against a boat or the sim"),
+    "map": ("services.mapper.cli", "occupancy grid: snapshot to PNG"),
+}
+
+
+def entry_point(name: str) -> Callable[[list[str]], int] | None:
+    """``main(argv)`` of ``asv run NAME``: router, sim, or services.NAME.node; None if absent."""
+    if name == "router":
+        module = "common.router"
+    elif name == "sim":
+        module = "sim.node"
+    elif name in SERVICES:
+        module = f"services.{name}.node"
+    else:
+        return None
+    try:
+        if importlib.util.find_spec(module) is None:
+            return None
+    except ModuleNotFoundError:
+        return None
+    return importlib.import_module(module).main
+
+
+def available() -> list[str]:
+    return [n for n in ("router", "sim", *SERVICES) if entry_point(n) is not None]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from common.cli import add_commands
+
+    ap = argparse.ArgumentParser(
+        prog="asv", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    run = sub.add_parser("run", help="run one process (router, sim or a service)", add_help=False)
+    run.add_argument("name", nargs="?", help="router, sim, or a service name")
+    add_commands(sub)
+    for name, (_module, text) in GROUPS.items():
+        sub.add_parser(name, help=f"{text} (asv {name} -h)", add_help=False)
+    demo = sub.add_parser("demo", help="the main job on embedded defaults")
+    demo.add_argument(
+        "--duration",
+        type=float,
+        default=15.0,
+        help="seconds the stack runs before the status table is printed",
+    )
+    demo.add_argument("--out", default="out", help="folder for the demo's files (default out/)")
+    demo.add_argument("--stack", default=None, help="stack file (default: the bundled sim.toml)")
+    return ap
+
+
+def cmd_run(argv: list[str]) -> int:
+    if not argv or argv[0] in ("-h", "--help"):
+        print(f"usage: asv run NAME [flags]; NAME in {', '.join(available())}")
+        return 0 if argv else 2
+    name, rest = argv[0], argv[1:]
+    main = entry_point(name)
+    if main is None:
+        print(
+            f"asv run: unknown or not yet built process {name!r}; "
+            f"available: {', '.join(available())}",
+            file=sys.stderr,
+        )
+        return 2
+    return int(main(rest) or 0)
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    """The main job so far: the offline pipeline on the bundled example lake (probability
+    raster → graph → exact policy → pictures, ``mission.demo``), then the bundled simulator
+    stack (``stacks/sim.toml``: router, simulator, vehicle bridge, controller, perception,
+    sonar, mapper) for ``--duration`` seconds, ``asv status`` and a map snapshot.
+
+    The stack runs on free loopback ports with a random vehicle id (so the demo runs
+    beside ``asv up --sim`` or another demo); ``--stack FILE`` runs that file as it is."""
+    import time
+
+    from common import bustools
+    from common.bus import BusError
+    from common.cli import STACKS
+    from common.config import ConfigError
+    from common.supervisor import RunningStack, load_stack
+    from mission.demo import print_summary, run_offline
+    from sim.stack import SimStack
+
+    out = Path(args.out)
+    print(
+        "== 1/2 offline: example lake, water probability -> graph -> exact policy -> pictures",
+        flush=True,
+    )
+    try:
+        res = run_offline(out)
+    except (ValueError, OSError) as e:  # LakeGraphError, GraphError, SolverError
+        print(f"asv demo: offline pipeline failed: {e}", file=sys.stderr)
+        return 2
+    print_summary(res)
+    try:
+        if args.stack:
+            stack = load_stack(Path(args.stack))
+            running: RunningStack | SimStack = RunningStack(stack)
+        else:
+            stack = load_stack(STACKS / "sim.toml")
+            running = SimStack.like(stack, camera=True)
+    except ConfigError as e:
+        print(f"asv demo: {e}", file=sys.stderr)
+        return 2
+    print(
+        f"== 2/2 onboard: the simulator stack for {args.duration:g} s "
+        f"(router {running.router}, vehicle {running.vehicle}), then asv status "
+        f"and {out / 'map.png'}",
+        flush=True,
+    )
+    with running:
+        try:
+            bus = running.client()
+        except BusError as e:
+            print(f"asv demo: {e}", file=sys.stderr)
+            return 1
+        time.sleep(args.duration)  # the demo's run time itself
+        rc = bustools.status(bus, once=2.5)
+        if any(p.run == "mapper" for p in stack.process):
+            from services.mapper.cli import NoGrid, snapshot, summary
+
+            try:
+                snap = snapshot(bus, out / "map.png", timeout=5.0)
+                print(summary(snap, out / "map.png"))
+            except NoGrid as e:
+                print(f"asv demo: {e}", file=sys.stderr)
+                rc = rc or 1
+        return rc
+
+
+def main(argv: list[str] | None = None) -> int:
+    from common import clock
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "run":
+        return cmd_run(argv[1:])
+    if argv and argv[0] in GROUPS:
+        return int(importlib.import_module(GROUPS[argv[0]][0]).main(argv[1:]) or 0)
+    args = build_parser().parse_args(argv)
+    try:
+        clock.configure()
+    except clock.ClockError as e:
+        print(f"asv: {e}", file=sys.stderr)
+        return 2
+    if args.cmd == "demo":
+        return cmd_demo(args)
+    from common.cli import run_command
+
+    return run_command(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
