@@ -73,23 +73,28 @@ def run_schedule(
     """Drive the schedule; the averaged steady-state (v, omega) per thrust pair."""
     odom: list[Odom] = []
     lock = threading.Lock()
+    link_ok = False
+    ready = threading.Event()  # odometry seen and the autopilot link up
 
     def on_odom(m: Odom) -> None:
         with lock:
             odom.append(m)
+            if link_ok:
+                ready.set()
+
+    def on_status(m: VehicleStatus) -> None:
+        nonlocal link_ok
+        with lock:
+            link_ok = m.link_ok
+            if link_ok and odom:
+                ready.set()
 
     bus.subscribe(Odom.TOPIC, on_odom)
-    bus.subscribe(VehicleStatus.TOPIC, lambda m: None)
-    t_end = clock.monotonic() + 60.0
-    while True:
-        st = bus.latest(VehicleStatus.TOPIC)
-        if odom and st is not None and st.link_ok:
-            break
-        if clock.monotonic() > t_end:
-            raise CalibrationError(
-                "no nav/odom and autopilot link within 60 s: is the vehicle bridge running?"
-            )
-        clock.sleep(0.2)
+    bus.subscribe(VehicleStatus.TOPIC, on_status)
+    if not ready.wait(clock.to_wall(60.0)):
+        raise CalibrationError(
+            "no nav/odom and autopilot link within 60 s: is the vehicle bridge running?"
+        )
     _command(bus, op="arm")
     _command(bus, op="mode", mode="MANUAL")
     out: list[Sample] = []
