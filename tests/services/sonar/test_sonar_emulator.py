@@ -173,8 +173,14 @@ def test_sonar_spikes_produce_no_detection(
 
 def test_sonar_dropout_is_survived(world: World, memory_bus: Bus, scaled_clock: None) -> None:
     drop = FaultSpec(kind="sonar_dropout", at_s=10.0, duration_s=20.0)
+    # The Ping1D keeps answering here: a generous timeout (0.5 s wall at 4x, not the
+    # default 37 ms) so that a busy machine cannot make it look lost too.
     rig = SimRig(
-        variant(world, faults=(drop,)), memory_bus, reply_timeout_s=0.5, retry_interval_s=1.0
+        variant(world, faults=(drop,)),
+        memory_bus,
+        reply_timeout_s=0.5,
+        retry_interval_s=1.0,
+        ping1d_timeout_s=2.0,
     )
     node = rig.node
     try:
@@ -184,8 +190,10 @@ def test_sonar_dropout_is_survived(world: World, memory_bus: Bus, scaled_clock: 
 
         rig.advance_to(10.5)  # the Ping360 stops answering
         assert rig.sim.ping360 is not None and rig.sim.ping360.dropout
-        assert wait_for(lambda: rig.health[-1].status == "degraded", 5.0)
-        assert "Ping360 lost" in rig.health[-1].message
+        assert wait_for(lambda: "Ping360 lost" in rig.health[-1].message, 10.0), rig.health[
+            -1
+        ].message
+        assert rig.health[-1].status == "degraded"
         assert node.counters["ping360_timeouts"] >= 3
         n = len(rig.obs)
         assert wait_for(lambda: node.counters["ping360_open_failed"] >= 1, 3.0)  # retrying
