@@ -5,26 +5,23 @@ still alive (every child inherits ``ASVNAV_TEST_SESSION``; the check reads /proc
 from __future__ import annotations
 
 import os
-import subprocess
 import sys
 import uuid
 from collections.abc import Iterator
 
 import pytest
 from helpers import (
-    ROOT,
     SESSION_MARK,
-    child_env,
     free_port,
     kill_processes,
     processes_with_env,
+    start_router,
     stop_process,
     wait_for,
     wait_port,
 )
 
 from common.bus import Bus, BusConfig
-from common.supervisor import die_with_parent
 
 
 @pytest.fixture
@@ -45,14 +42,7 @@ def router(vehicle: str) -> Iterator[str]:
     """A real router (`asv run router`) on a random loopback port; yields its endpoint."""
     port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "asv_cli", "run", "router", "--listen", ep, "--vehicle", vehicle],
-        env=child_env(),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        cwd=ROOT,
-        preexec_fn=die_with_parent,
-    )
+    proc = start_router(ep, vehicle)
     try:
         wait_port(port)
         yield ep

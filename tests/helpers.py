@@ -74,6 +74,33 @@ def child_env(**extra: str) -> dict[str, str]:
     return env
 
 
+def start_router(endpoint: str, vehicle: str):  # noqa: ANN201 - subprocess.Popen
+    """`asv run router --listen ENDPOINT` as a child that dies with the test process."""
+    import subprocess
+    import sys
+
+    from common.supervisor import die_with_parent
+
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "asv_cli",
+            "run",
+            "router",
+            "--listen",
+            endpoint,
+            "--vehicle",
+            vehicle,
+        ],
+        env=child_env(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        cwd=ROOT,
+        preexec_fn=die_with_parent,
+    )
+
+
 def run_asv(*args: str, env: dict[str, str] | None = None, timeout: float = 60.0):  # noqa: ANN201
     """Run ``asv ARGS`` (this interpreter) to completion; the CompletedProcess, text mode."""
     import subprocess

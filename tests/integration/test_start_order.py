@@ -14,23 +14,12 @@ import time
 from collections.abc import Callable
 
 import pytest
-from helpers import ROOT, child_env, free_port, run_asv, stop_process, wait_for
+from helpers import ROOT, child_env, free_port, run_asv, start_router, stop_process, wait_for
 
 from common.bus import Bus, BusConfig
 from common.messages import ControlCmd, Health
 from common.supervisor import die_with_parent, wait_listening
 from sim.stack import SimStack
-
-
-def router_proc(ep: str, vehicle: str) -> subprocess.Popen:
-    return subprocess.Popen(
-        [sys.executable, "-m", "asv_cli", "run", "router", "--listen", ep, "--vehicle", vehicle],
-        env=child_env(),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        cwd=ROOT,
-        preexec_fn=die_with_parent,
-    )
 
 
 class LineWatch:
@@ -71,7 +60,7 @@ def test_client_bus_opens_without_router_and_joins_when_it_comes(vehicle: str) -
         assert b.stats()["control/cmd"].unconnected == 1
         r = b.query("planner/replan", ReplanRequest(reason="x"), timeout=0.2)
         assert not r.ok and ep in (r.error or "")
-        router = router_proc(ep, vehicle)
+        router = start_router(ep, vehicle)
         assert a.wait_connected(20) and b.wait_connected(20), "buses never reached the router"
         assert b.wait_matching("control/cmd", 20), "subscription declared early never matched"
         b.publish("control/cmd", ControlCmd(v=2.0, omega=0.0))
@@ -110,7 +99,7 @@ def test_service_started_3s_before_its_router_runs_once_it_comes(vehicle: str) -
         # The scenario: the router comes 3 s after the service (not a synchronisation).
         time.sleep(max(0.0, 3.0 - (time.monotonic() - t0)))
         assert svc.poll() is None, "the service exited without its router:\n" + "".join(err.lines)
-        router = router_proc(ep, vehicle)
+        router = start_router(ep, vehicle)
         bus = Bus(BusConfig(mode="client", connect=[ep], vehicle=vehicle))
         bus.require_connected(20)
         beats: list[Health] = []
@@ -241,7 +230,7 @@ def test_service_health_says_waiting_for_router_until_it_comes(vehicle: str) -> 
         h = svc.health()
         assert h.status == "failed" and h.message == f"waiting for router {ep}; device gone"
         svc.set_status("ok", "")
-        router = router_proc(ep, vehicle)
+        router = start_router(ep, vehicle)
         assert bus.wait_connected(20), "never reached the router"
         h = svc.health()
         assert h.status == "ok" and h.message == ""
