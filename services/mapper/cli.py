@@ -1,14 +1,18 @@
 """``asv map ...``: the mapper's tools.
 
-    asv map snapshot [-o map.png] [--timeout S] [--settle S] [--vehicle V] [--connect EP]
+    asv map snapshot [-o map.png] [--npz grid.npz] [--timeout S] [--settle S]
+                     [--vehicle V] [--connect EP]
 
 ``snapshot`` listens on the bus until a ``map/occupancy`` grid arrives (exit 1 with the
 reason on stderr when none does within ``--timeout``, 5 s), waits up to ``--settle``
 (1.5 s; global and local paths come at about 1 Hz) for ``nav/odom``,
 ``executor/global_path`` and ``planner/local_path``, and writes a PNG: the grid in ENU
 (white free, grey unknown, black occupied; east right, north up, metres), the boat as a
-red triangle at its odometry pose, the global path blue, the local path orange. It prints
-one line saying what it drew.
+red triangle at its odometry pose, the global path blue, the local path orange. With
+``--npz FILE`` it also writes the grid itself, atomically, as the occupancy-grid file of
+DESIGN "Files" (``origin_x``, ``origin_y``, ``resolution`` in metres, ``prob`` uint8 H×W;
+:mod:`common.gridfile`), which ``asv planner plan`` reads. It prints one line saying what
+it wrote.
 """
 
 from __future__ import annotations
@@ -24,9 +28,13 @@ from pathlib import Path
 import numpy as np
 
 from common.bus import add_bus_args, client_from_args
+from common.gridfile import save_grid_npz
 from common.messages import GlobalPath, LocalPath, Message, OccupancyGrid, Odom
 
-USAGE = "usage: asv map snapshot [-o map.png] [--timeout S] (see asv map snapshot --help)"
+USAGE = (
+    "usage: asv map snapshot [-o map.png] [--npz grid.npz] [--timeout S] "
+    "(see asv map snapshot --help)"
+)
 TOPICS: dict[str, type[Message]] = {
     OccupancyGrid.TOPIC: OccupancyGrid,
     Odom.TOPIC: Odom,
@@ -149,7 +157,9 @@ def render(snap: Snapshot, path: Path, dpi: int = 100) -> None:
     fig.savefig(path, format="png")
 
 
-def summary(snap: Snapshot, path: Path) -> str:
+def summary(snap: Snapshot, path: Path, npz: Path | None = None) -> str:
+    """The one line ``asv map snapshot`` prints: files written (PNG ``path``, and ``npz``
+    when given), grid size (cells, metres per cell), occupied/free counts, what was drawn."""
     from services.mapper.fusion import encode, logit
     from services.mapper.mapper import MapParams
 
@@ -157,7 +167,8 @@ def summary(snap: Snapshot, path: Path) -> str:
     occ_u8 = int(encode(np.float32(logit(MapParams().occupied_prob))))
     occ = int(np.count_nonzero(g.prob >= occ_u8))
     free = int(np.count_nonzero(g.prob < 128))
-    parts = [f"wrote {path}: {g.width}x{g.height} cells @ {g.resolution:g} m"]
+    files = f"{path} and {npz}" if npz is not None else f"{path}"
+    parts = [f"wrote {files}: {g.width}x{g.height} cells @ {g.resolution:g} m"]
     parts.append(f"{occ} occupied / {free} free cells")
     parts.append("boat" if snap.odom is not None else "no odometry")
     for name, p in (("global", snap.global_path), ("local", snap.local_path)):
@@ -165,10 +176,19 @@ def summary(snap: Snapshot, path: Path) -> str:
     return ", ".join(parts)
 
 
-def snapshot(bus, out: Path, timeout: float = 5.0, settle: float = 1.5) -> Snapshot:  # noqa: ANN001
-    """Collect from ``bus`` and write ``out``; raises :class:`NoGrid`."""
+def snapshot(
+    bus,  # noqa: ANN001 - Bus
+    out: Path,
+    timeout: float = 5.0,
+    settle: float = 1.5,
+    npz: Path | None = None,
+) -> Snapshot:
+    """Collect from ``bus`` (waits in seconds) and write the PNG ``out`` and, when given,
+    the grid file ``npz``; raises :class:`NoGrid`, ``OSError`` when a write fails."""
     snap = collect(bus, timeout, settle)
     render(snap, out)
+    if npz is not None:
+        save_grid_npz(npz, snap.grid)
     return snap
 
 
@@ -177,6 +197,13 @@ def _parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="cmd", required=True)
     sp = sub.add_parser("snapshot", help="save the current grid with boat and paths as PNG")
     sp.add_argument("-o", "--out", type=Path, default=Path("map.png"), help="PNG to write")
+    sp.add_argument(
+        "--npz",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="also write the grid as .npz (origin_x, origin_y, resolution, prob)",
+    )
     sp.add_argument("--timeout", type=float, default=5.0, help="wait this long for a grid (s)")
     sp.add_argument(
         "--settle", type=float, default=1.5, help="then wait up to this for odom/paths (s)"
@@ -199,14 +226,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"asv map snapshot: {e}", file=sys.stderr)
         return 2
     try:
-        snap = snapshot(bus, args.out, args.timeout, args.settle)
+        snap = collect(bus, args.timeout, args.settle)
     except NoGrid as e:
         print(f"asv map snapshot: {e}", file=sys.stderr)
         return 1
-    except OSError as e:
-        print(f"asv map snapshot: cannot write {args.out}: {e}", file=sys.stderr)
-        return 1
     finally:
         bus.close()
-    print(summary(snap, args.out))
+    writes: list[tuple[Path, Callable[[], object]]] = [(args.out, lambda: render(snap, args.out))]
+    if args.npz is not None:
+        writes.append((args.npz, lambda: save_grid_npz(args.npz, snap.grid)))
+    for target, write in writes:
+        try:
+            write()
+        except OSError as e:
+            print(f"asv map snapshot: cannot write {target}: {e}", file=sys.stderr)
+            return 1
+    print(summary(snap, args.out, args.npz))
     return 0

@@ -101,6 +101,27 @@ def test_snapshot_from_live_memory_bus(live_memory: Live, tmp_path) -> None:  # 
     assert "global path 3 pts" in text and "local path 3 pts" in text
 
 
+def test_snapshot_npz_loads_in_the_planner(live_memory: Live, tmp_path) -> None:  # noqa: ANN001
+    from services.planner.files import load_grid_npz
+
+    out, npz = tmp_path / "map.png", tmp_path / "grids" / "grid.npz"
+    snap = cli.snapshot(live_memory.bus, out, timeout=5.0, settle=0.5, npz=npz)
+    _check_png(out)
+    assert [p.name for p in npz.parent.iterdir()] == ["grid.npz"]  # atomic: no temp left
+    back = load_grid_npz(npz)
+    g = snap.grid
+    assert (back.origin_x, back.origin_y, back.resolution) == (
+        g.origin_x,
+        g.origin_y,
+        g.resolution,
+    )
+    assert back.prob.dtype == np.uint8 and back.prob.shape == (g.height, g.width)
+    np.testing.assert_array_equal(back.prob, g.prob)
+    assert np.any(back.prob == 255) or np.any(back.prob > 128)  # it carries the obstacle
+    assert cli.summary(snap, out, npz).startswith(f"wrote {out} and {npz}: ")
+    assert cli._parser().parse_args(["snapshot", "--npz", str(npz)]).npz == npz
+
+
 def test_collect_times_out_without_grid(memory_bus: Bus) -> None:
     t0 = time.monotonic()
     with pytest.raises(cli.NoGrid, match="no map/occupancy"):

@@ -1,0 +1,228 @@
+"""The planner's collision model: which ENU points and motions are free, and where the map
+is unknown, from an occupancy grid (DESIGN ``map/occupancy``).
+
+Source: Huang, Dugmag, Barfoot, Shkurti, "Stochastic Planning for ASV Navigation Using
+Satellite Images" (ICRA 2023), Sec. "Local Path Tracking and Control" (collision checking
+the local planner against the fused occupancy grid); the clearance is the vehicle
+description's hull half-width plus a margin (DESIGN "Files").
+
+A cell is *occupied* when its value is ≥ ``occupied_level``, *unknown* when it lies in
+[``unknown_level``, ``occupied_level``) (the mapper's never-seen 128 and the decayed cells
+near it), free below. Outside the grid is unknown. Unknown cells are passable; the planner
+makes motions through them dearer (``unknown_cost``).
+
+A point is collision-free when its distance to every occupied cell (the whole square) is at
+least the clearance. :class:`ClearanceField` decides that conservatively and exactly enough
+for narrow gaps: the grid's region of interest is upsampled to ``field_resolution_m``
+(0.125 m), a Euclidean distance transform (``scipy.ndimage``) gives each fine cell the
+distance from its centre to the nearest occupied fine cell's centre, and a point is free
+when that distance minus one fine-cell diagonal (the point's offset in its cell plus the
+occupied cell's half-diagonal) is at least the clearance — so a free point is never closer
+than the clearance to an occupied square, and at most 0.18 m is given away. Motions are
+checked as ENU points at most ``check_step_m`` (0.25 m) apart.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.ndimage import distance_transform_edt
+
+from common.messages import OccupancyGrid
+
+
+@dataclass
+class CollisionParams:
+    """Collision settings ([planner.collision] in TOML)."""
+
+    margin_m: float = 0.5
+    """Clearance beyond the hull's half-width (m)."""
+    occupied_level: int = 166
+    """Grid values ≥ this are obstacles (p ≥ 0.65; DESIGN: 0 free, 255 occupied)."""
+    unknown_level: int = 100
+    """Grid values in [unknown_level, occupied_level) are unknown (128 = never seen)."""
+    unknown_cost: float = 1.0
+    """Extra cost per metre through unknown cells, relative to free water (≥ 0)."""
+    check_step_m: float = 0.25
+    """Largest ENU spacing of the points a motion is checked at (m)."""
+    field_resolution_m: float = 0.125
+    """Resolution of the clearance field (m; the grid is upsampled to it)."""
+    relax_radius_m: float = 1.5
+    """Within this distance of the boat only occupied cells count (no clearance), so that a
+    boat already closer than the clearance to an obstacle can still plan away from it."""
+
+    def __post_init__(self) -> None:
+        if not 0 < self.unknown_level <= self.occupied_level <= 255:
+            raise ValueError("need 0 < unknown_level <= occupied_level <= 255")
+        if self.margin_m < 0 or self.unknown_cost < 0 or self.relax_radius_m < 0:
+            raise ValueError("margin_m, unknown_cost and relax_radius_m must be >= 0")
+        if not (0 < self.check_step_m <= 0.25 + 1e-12):
+            raise ValueError("check_step_m must be in (0, 0.25] m (the issue's contract)")
+        if self.field_resolution_m <= 0:
+            raise ValueError("field_resolution_m must be > 0")
+
+
+@dataclass(frozen=True)
+class Grid:
+    """An occupancy grid in DESIGN's layout: ``origin_x``/``origin_y`` the ENU of the outer
+    corner of cell [0, 0] (m), ``resolution`` m per cell, ``prob`` uint8 H×W (row = +y
+    north, col = +x east; 0 free, 255 occupied, 128 unknown)."""
+
+    origin_x: float
+    origin_y: float
+    resolution: float
+    prob: np.ndarray
+
+    @classmethod
+    def from_message(cls, msg: OccupancyGrid) -> Grid:
+        return cls(msg.origin_x, msg.origin_y, msg.resolution, np.asarray(msg.prob, np.uint8))
+
+    def cells(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(row, col) integer indices of ENU points (may lie outside the grid)."""
+        xy = np.asarray(xy, float)
+        col = np.floor((xy[..., 0] - self.origin_x) / self.resolution).astype(np.int64)
+        row = np.floor((xy[..., 1] - self.origin_y) / self.resolution).astype(np.int64)
+        return row, col
+
+    def values(self, xy: np.ndarray, outside: int = 128) -> np.ndarray:
+        """Cell values at ENU points; ``outside`` beyond the grid."""
+        row, col = self.cells(xy)
+        h, w = self.prob.shape
+        ok = (row >= 0) & (row < h) & (col >= 0) & (col < w)
+        out = np.full(row.shape, outside, dtype=np.uint8)
+        out[ok] = self.prob[row[ok], col[ok]]
+        return out
+
+
+class ClearanceField:
+    """Free/unknown lookup for ENU points inside ``box`` = (xmin, ymin, xmax, ymax) metres."""
+
+    def __init__(
+        self,
+        grid: Grid,
+        clearance_m: float,
+        params: CollisionParams,
+        box: tuple[float, float, float, float],
+    ) -> None:
+        self.grid, self.clearance, self.params = grid, float(clearance_m), params
+        res = grid.resolution
+        up = max(1, math.ceil(res / params.field_resolution_m - 1e-9))
+        self.res = res / up
+        pad = clearance_m + 2 * res
+        xmin, ymin, xmax, ymax = box
+        c0 = math.floor((xmin - pad - grid.origin_x) / res)
+        c1 = math.ceil((xmax + pad - grid.origin_x) / res)
+        r0 = math.floor((ymin - pad - grid.origin_y) / res)
+        r1 = math.ceil((ymax + pad - grid.origin_y) / res)
+        h, w = grid.prob.shape
+        coarse = np.full((r1 - r0, c1 - c0), 128, dtype=np.uint8)  # outside the grid: unknown
+        rr0, rr1, cc0, cc1 = max(r0, 0), min(r1, h), max(c0, 0), min(c1, w)
+        if rr1 > rr0 and cc1 > cc0:
+            coarse[rr0 - r0 : rr1 - r0, cc0 - c0 : cc1 - c0] = grid.prob[rr0:rr1, cc0:cc1]
+        self.x0 = grid.origin_x + c0 * res
+        self.y0 = grid.origin_y + r0 * res
+        occ = coarse >= params.occupied_level
+        unk = (coarse >= params.unknown_level) & ~occ
+        occ_f = np.repeat(np.repeat(occ, up, axis=0), up, axis=1)
+        self.unknown_mask = np.repeat(np.repeat(unk, up, axis=0), up, axis=1)
+        self.occupied_mask = occ_f
+        if occ_f.any():
+            dist = distance_transform_edt(~occ_f) * self.res
+        else:
+            dist = np.full(occ_f.shape, np.inf)
+        self.distance = dist
+        """Distance (m) from each fine cell's centre to the nearest occupied fine centre."""
+        self.free_mask = dist - self.res * math.sqrt(2.0) >= self.clearance
+        self.shape = occ_f.shape
+        self.any_unknown = bool(self.unknown_mask.any())
+        self._relax: tuple[float, float, float] | None = None
+        # per fine cell: 0 blocked (occupied), 1 inside the clearance, 2 free; +4 unknown
+        self._code = (
+            np.where(occ_f, 0, np.where(self.free_mask, 2, 1)) + 4 * self.unknown_mask
+        ).astype(np.uint8)
+
+    def relax_near(self, x: float, y: float, radius_m: float) -> None:
+        """Inside ``radius_m`` of (x, y) only occupied cells are obstacles (the boat's own
+        neighbourhood; :attr:`CollisionParams.relax_radius_m`)."""
+        self._relax = (float(x), float(y), float(radius_m))
+
+    def free_point(self, x: float, y: float) -> bool:
+        """:meth:`free` of one point, in plain Python (for OMPL's state checks)."""
+        col = int((x - self.x0) // self.res)
+        row = int((y - self.y0) // self.res)
+        if not (0 <= row < self.shape[0] and 0 <= col < self.shape[1]):
+            return False
+        code = int(self._code[row, col]) & 3
+        if code == 2:
+            return True
+        if self._relax is not None and code == 1:
+            rx, ry, r = self._relax
+            return (x - rx) ** 2 + (y - ry) ** 2 <= r * r
+        return False
+
+    def unknown_point(self, x: float, y: float) -> bool:
+        """:meth:`unknown` of one point, in plain Python."""
+        col = int((x - self.x0) // self.res)
+        row = int((y - self.y0) // self.res)
+        if not (0 <= row < self.shape[0] and 0 <= col < self.shape[1]):
+            return True
+        return int(self._code[row, col]) >= 4
+
+    def all_free(self, xy: np.ndarray) -> bool:
+        """:meth:`free` of all of ``xy`` (n×2), with as few numpy calls as possible."""
+        col = ((xy[:, 0] - self.x0) // self.res).astype(np.intp)
+        row = ((xy[:, 1] - self.y0) // self.res).astype(np.intp)
+        h, w = self.shape
+        if row.min() < 0 or col.min() < 0 or row.max() >= h or col.max() >= w:
+            return False
+        c = self._code[row, col] & 3
+        if (c == 2).all():
+            return True
+        if self._relax is None or (c == 0).any():
+            return False
+        rx, ry, r = self._relax
+        near = (xy[:, 0] - rx) ** 2 + (xy[:, 1] - ry) ** 2 <= r * r
+        return bool(((c == 2) | near).all())
+
+    def _index(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        col = np.floor((xy[..., 0] - self.x0) / self.res).astype(np.int64)
+        row = np.floor((xy[..., 1] - self.y0) / self.res).astype(np.int64)
+        inside = (row >= 0) & (row < self.shape[0]) & (col >= 0) & (col < self.shape[1])
+        return np.where(inside, row, 0), np.where(inside, col, 0), inside
+
+    def free(self, xy: np.ndarray) -> np.ndarray:
+        """True where ENU points (…×2) are at least the clearance from every occupied
+        square (points outside the field's box are not free)."""
+        xy = np.asarray(xy, float)
+        row, col, inside = self._index(xy)
+        ok = self.free_mask[row, col] & inside
+        if self._relax is not None:
+            x, y, r = self._relax
+            near = np.hypot(xy[..., 0] - x, xy[..., 1] - y) <= r
+            if near.any():
+                ok = np.where(near, inside & ~self.occupied_mask[row, col], ok)
+        return ok
+
+    def unknown(self, xy: np.ndarray) -> np.ndarray:
+        """True where ENU points lie in unknown cells (or outside the field)."""
+        row, col, inside = self._index(np.asarray(xy, float))
+        return self.unknown_mask[row, col] | ~inside
+
+    def densify(self, xy: np.ndarray) -> np.ndarray:
+        """The polyline ``xy`` (n×2) resampled so that consecutive points are at most
+        ``check_step_m`` apart (its vertices kept)."""
+        xy = np.asarray(xy, float)
+        if len(xy) < 2:
+            return xy
+        seg = np.hypot(*np.diff(xy, axis=0).T)
+        k = np.maximum(1, np.ceil(seg / self.params.check_step_m).astype(int))
+        t = np.concatenate([np.arange(n) / n for n in k])
+        i = np.repeat(np.arange(len(seg)), k)
+        out = xy[i] + t[:, None] * (xy[i + 1] - xy[i])
+        return np.vstack([out, xy[-1:]])
+
+    def path_free(self, xy: np.ndarray) -> bool:
+        """True when the whole polyline ``xy`` (checked at ≤ ``check_step_m``) is free."""
+        return bool(self.free(self.densify(xy)).all())

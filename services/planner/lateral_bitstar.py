@@ -1,0 +1,497 @@
+"""Lateral BIT*: OMPL's BITstar in the curvilinear (p, q) frame of the global path, with
+the laterally weighted metric, planning backward from the window's far end to the boat.
+
+Source: Sehn, Collier, Barfoot, "Off the Beaten Track: Laterally Weighted Motion Planning
+for Local Obstacle Avoidance" (2023) — the weighted edge cost, backward search, sliding
+window; Huang, Dugmag, Barfoot, Shkurti, "Stochastic Planning for ASV Navigation Using
+Satellite Images" (ICRA 2023), Sec. "Local Path Tracking and Control" (400 initial samples,
+150 per batch, a 40 m × 30 m window); Gammell, Srinivasa, Barfoot, "Batch Informed Trees
+(BIT*)" (ICRA 2015) as implemented by OMPL (``ompl.geometric.BITstar``). VT&R 3's
+``cbit/utils.cpp`` ``calc_weighted_dist`` gives the metric (read, not copied).
+
+**Metric.** A straight (p, q) motion from (p1, q1) to (p2, q2) costs
+
+    c = (1 + α (q1² + q1 q2 + q2²) / 3) · ‖(Δp, Δq)‖ · (1 + u · f_unknown),
+
+the Euclidean length weighted by the mean of 1 + α q² along the motion (VT&R's
+``calc_weighted_dist``), times a penalty for the fraction of the motion through unknown
+cells (``CollisionParams.unknown_cost`` u). Since every factor is ≥ 1 the Euclidean
+distance is an admissible cost-to-go and cost-to-come, so the objective subclasses OMPL's
+``PathLengthOptimizationObjective`` overriding only ``motionCost``: its Euclidean heuristic
+keeps BIT* informed, and its direct informed sampler (the prolate hyperspheroid of the
+Euclidean metric) contains the informed set of the weighted metric, so informed sampling
+stays correct. α defaults to 0.05 per m²: VT&R's 0.5 is for a ±2.5 m corridor; at the
+30 m window's edge α = 0.05 weighs lateral travel 12×, at 2 m off the path 1.2×.
+
+**Window and direction.** The search space is the box p ∈ [p_boat − 2 m, p_end],
+q ∈ [−W/2, W/2] (W = 30 m, 60 m when attempting a stochastic edge), p_end = p_boat + 40 m
+or the path's end. BIT* grows its tree from the goal (p_end, 0) and searches for the boat,
+so the tree's root does not move with the boat (the paper's reason); the solution is
+reversed and mapped to ENU.
+
+**Differences from the paper's implementation** (OMPL 2.0.1's Python bindings, tested):
+- *No pre-seeded samples.* The bindings expose no hook into BIT*'s sampler: the state
+  spaces have no trampoline for ``allocDefaultStateSampler``, and neither
+  ``setStateSamplerAllocator`` nor ``InformedSampler`` / ``allocInformedStateSampler`` are
+  bound. The q = 0 seeds every 0.5 m are therefore not given to BIT*. Their purpose — use
+  the global path wherever it is free — is served by publishing the global path itself
+  when no obstacle touches it in the window (no search), and by the lateral weight.
+- *The tree is not kept across boat motion.* BITstar ignores a changed goal (a new goal
+  state on the same problem, a new problem definition, or a goal region reporting more
+  samples are all ignored without ``clear()``), so each replan is a new search on the same
+  frame and clearance field; replans happen only when the current path is cut, the global
+  path changes, the window slides past the current plan, or on request (``node``).
+- *Pruning is off.* OMPL 2.0.1's BITstar crashes (segfault in
+  ``bestPathFromGoalToStart``) on a second ``solve`` after it pruned, with this metric;
+  without pruning the search is exact but keeps all samples (a window holds ≤ a few
+  thousand).
+- *Early infeasibility.* Before searching, the window is rasterised at 0.25 m in (p, q)
+  and its free cells labelled (``scipy.ndimage.label``, 8-connected): when the boat's cell
+  and every cell near the window's end are in different components no search can succeed,
+  and the plan is infeasible at once (BIT* alone never proves that). The same labels pick
+  the search root when (p_end, 0) itself is blocked: the reachable free cell with the
+  largest p, then the smallest |q|.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import ndimage
+
+from services.planner.collision import ClearanceField, CollisionParams, Grid
+from services.planner.curvilinear import CurvilinearFrame
+
+try:  # OMPL is the [atom] extra's; the import error is raised when a planner is built
+    import ompl.util as ou
+    from ompl import base as ob
+    from ompl import geometric as og
+except ImportError as _e:  # pragma: no cover - exercised only without the extra
+    ob = og = ou = None
+    _OMPL_ERROR: ImportError | None = _e
+else:
+    _OMPL_ERROR = None
+    ou.setLogLevel(ou.LogLevel.LOG_WARN)
+
+
+@dataclass
+class PlannerParams:
+    """Lateral BIT* settings ([planner] in TOML); the paper's values as defaults."""
+
+    lateral_weight: float = 0.05
+    """α of the metric (1/m²): weight 1 + α q² on motion q metres off the path."""
+    initial_samples: int = 400
+    """Samples in BIT*'s first batch."""
+    batch_samples: int = 150
+    """Samples per batch after the first solution."""
+    window_length_m: float = 40.0
+    """Length of the sampling window ahead of the boat (m of arc length)."""
+    window_width_m: float = 30.0
+    """Width of the window (m, centred on the path)."""
+    window_width_stochastic_m: float = 60.0
+    """Width while attempting a stochastic or pinch edge (``edge_id`` ≥ 0; the paper's
+    rock-garden failure was a wider opening more than 30 m off the path)."""
+    behind_m: float = 2.0
+    """The window starts this far (m) behind the boat's projection."""
+    rewire_factor: float = 1.1
+    """BIT*'s rewiring radius factor (OMPL's default)."""
+    improve_s: float = 0.3
+    """Wall time (s) spent improving after the first solution."""
+    first_solution_s: float = 1.0
+    """Wall time (s) BIT* may take to find a first solution before the plan fails."""
+    lattice_m: float = 0.25
+    """Spacing (m) of the (p, q) raster of the connectivity check."""
+    output_step_m: float = 0.5
+    """Largest ENU spacing of the published local path's points (m)."""
+    seed: int = 0
+    """OMPL's random seed (0: from the clock); set once per process."""
+
+    def __post_init__(self) -> None:
+        if self.lateral_weight < 0:
+            raise ValueError("lateral_weight must be >= 0")
+        if self.initial_samples < 1 or self.batch_samples < 1:
+            raise ValueError("initial_samples and batch_samples must be >= 1")
+        if min(self.window_length_m, self.window_width_m, self.window_width_stochastic_m) <= 0:
+            raise ValueError("window sizes must be > 0")
+        if self.lattice_m <= 0 or self.output_step_m <= 0:
+            raise ValueError("lattice_m and output_step_m must be > 0")
+
+
+def lateral_cost(
+    p1: np.ndarray | float,
+    q1: np.ndarray | float,
+    p2: np.ndarray | float,
+    q2: np.ndarray | float,
+    alpha: float,
+) -> np.ndarray | float:
+    """Cost of straight (p, q) motions (metres of weighted length; module doc)."""
+    q1a, q2a = np.asarray(q1, float), np.asarray(q2, float)
+    w = 1.0 + alpha * (q1a * q1a + q1a * q2a + q2a * q2a) / 3.0
+    return w * np.hypot(np.asarray(p2, float) - p1, q2a - q1a)
+
+
+@dataclass(frozen=True)
+class Window:
+    """The sampling box in (p, q) metres and the boat's and root's (p, q)."""
+
+    p_min: float
+    p_max: float
+    q_min: float
+    q_max: float
+    boat: tuple[float, float]
+    root: tuple[float, float]
+    p_end: float
+    """The window's nominal far end (the root is (p_end, 0) unless that is blocked)."""
+
+
+@dataclass
+class Plan:
+    """One planning result. ``points`` n×2 ENU from the boat on (empty when infeasible);
+    ``cost`` in the lateral metric (inf when infeasible); ``trivial``: the global path
+    itself, no search; times in wall milliseconds."""
+
+    feasible: bool
+    points: np.ndarray
+    cost: float
+    trivial: bool = False
+    reason: str = ""
+    first_solution_ms: float | None = None
+    planning_ms: float = 0.0
+    improvements: int = 0
+    window: Window | None = None
+    search: Search | None = field(default=None, repr=False)
+
+
+_SEEDED = False
+
+
+def _seed_ompl(seed: int) -> None:
+    global _SEEDED
+    if seed and not _SEEDED:
+        ou.RNG.setSeed(int(seed))
+        _SEEDED = True
+
+
+class Search:
+    """One BIT* search over ``window`` (OMPL objects and the Python callbacks)."""
+
+    def __init__(
+        self,
+        frame: CurvilinearFrame,
+        field_: ClearanceField,
+        window: Window,
+        params: PlannerParams,
+        unknown_cost: float,
+    ) -> None:
+        if _OMPL_ERROR is not None:
+            raise RuntimeError(f"the planner needs OMPL (pip install ompl): {_OMPL_ERROR}")
+        _seed_ompl(params.seed)
+        self.frame, self.field, self.window, self.params = frame, field_, window, params
+        self.alpha, self.unknown_cost = params.lateral_weight, unknown_cost
+        self._cache: dict[tuple[float, float, float, float], bool] = {}
+        self._unknown: dict[tuple[float, float, float, float], float] = {}
+        self.unknown_step_m = 1.0
+        self.checks = 0
+        space = ob.RealVectorStateSpace(2)
+        bounds = ob.RealVectorBounds(2)
+        bounds.setLow(0, window.p_min)
+        bounds.setHigh(0, window.p_max)
+        bounds.setLow(1, window.q_min)
+        bounds.setHigh(1, window.q_max)
+        space.setBounds(bounds)
+        si = ob.SpaceInformation(space)
+        si.setStateValidityChecker(self._state_valid)
+        self._validator = _MotionValidator(si, self)
+        si.setMotionValidator(self._validator)
+        si.setup()
+        pdef = ob.ProblemDefinition(si)
+        root, boat = space.allocState(), space.allocState()
+        root[0], root[1] = window.root
+        boat[0], boat[1] = window.boat
+        pdef.setStartAndGoalStates(root, boat, 1e-6)
+        self._objective = _LateralObjective(si, self)
+        pdef.setOptimizationObjective(self._objective)
+        planner = og.BITstar(si)
+        planner.setProblemDefinition(pdef)
+        planner.setSamplesPerBatch(params.initial_samples)
+        planner.setRewireFactor(params.rewire_factor)
+        planner.setPruning(False)
+        planner.setStopOnSolnImprovement(True)
+        planner.setup()
+        self.space, self.si, self.pdef, self.planner = space, si, pdef, planner
+        self._states = (root, boat)
+        self.best_cost = math.inf
+
+    # -- callbacks (from OMPL's C++) ----------------------------------------------------
+    def _state_valid(self, s: object) -> bool:
+        return self.field.free_point(*self.frame.point(s[0], s[1]))  # type: ignore[index]
+
+    def edge_free(self, p1: float, q1: float, p2: float, q2: float) -> bool:
+        """True when the straight (p, q) motion is free, checked as ENU points at most
+        ``check_step_m`` apart (cached per motion)."""
+        key = (p1, q1, p2, q2) if (p1, q1) <= (p2, q2) else (p2, q2, p1, q1)
+        hit = self._cache.get(key)
+        if hit is None:
+            self.checks += 1
+            hit = self.field.all_free(self.motion_enu(p1, q1, p2, q2))
+            if len(self._cache) > 200_000:
+                self._cache.clear()
+            self._cache[key] = hit
+        return hit
+
+    def motion_enu(self, p1: float, q1: float, p2: float, q2: float) -> np.ndarray:
+        """ENU points of the straight (p, q) motion, at most ``check_step_m`` apart (the
+        count from the frame's bound on the ENU length)."""
+        bound = self.frame.enu_length_bound(p2 - p1, q2 - q1, max(abs(q1), abs(q2)))
+        n = max(2, math.ceil(bound / self.field.params.check_step_m) + 1)
+        t = np.linspace(0.0, 1.0, n)
+        return self.frame.to_enu(p1 + t * (p2 - p1), q1 + t * (q2 - q1))
+
+    def unknown_fraction(self, p1: float, q1: float, p2: float, q2: float) -> float:
+        """Fraction of the motion through unknown cells, from points about 1 m apart
+        (plain Python: the cost is asked for far more motions than are checked)."""
+        key = (p1, q1, p2, q2) if (p1, q1) <= (p2, q2) else (p2, q2, p1, q1)
+        hit = self._unknown.get(key)
+        if hit is not None:
+            return hit
+        bound = self.frame.enu_length_bound(p2 - p1, q2 - q1, max(abs(q1), abs(q2)))
+        n = min(16, max(2, math.ceil(bound / self.unknown_step_m) + 1))
+        hits = 0
+        point, unknown = self.frame.point, self.field.unknown_point
+        for k in range(n):
+            t = k / (n - 1)
+            hits += unknown(*point(p1 + t * (p2 - p1), q1 + t * (q2 - q1)))
+        if len(self._unknown) > 200_000:
+            self._unknown.clear()
+        self._unknown[key] = hits / n
+        return hits / n
+
+    def motion_cost(self, p1: float, q1: float, p2: float, q2: float) -> float:
+        """The lateral metric of the motion times the unknown-cell penalty."""
+        w = 1.0 + self.alpha * (q1 * q1 + q1 * q2 + q2 * q2) / 3.0
+        base = w * math.hypot(p2 - p1, q2 - q1)
+        if self.unknown_cost <= 0 or not self.field.any_unknown:
+            return base
+        return base * (1.0 + self.unknown_cost * self.unknown_fraction(p1, q1, p2, q2))
+
+    # -- search -------------------------------------------------------------------------
+    def improve(self, budget_s: float) -> bool:
+        """Search up to ``budget_s`` wall seconds or until the solution improves; True
+        when it did."""
+        if budget_s <= 0:
+            return False
+        self.planner.solve(budget_s)
+        if not self.pdef.hasExactSolution():
+            return False
+        cost = float(self.planner.bestCost().value())
+        if cost < self.best_cost - 1e-9:
+            if not math.isfinite(self.best_cost):
+                self.planner.setSamplesPerBatch(self.params.batch_samples)
+            self.best_cost = cost
+            return True
+        return False
+
+    def solution_pq(self) -> np.ndarray:
+        """The best path as (p, q) vertices from the boat to the root (m×2)."""
+        path = self.pdef.getSolutionPath()
+        pts = [(path.getState(i)[0], path.getState(i)[1]) for i in range(path.getStateCount())]
+        return np.asarray(pts[::-1], dtype=np.float64)
+
+    def solution_enu(self, step_m: float) -> np.ndarray:
+        """The best path in ENU from the boat, points at most ``step_m`` apart."""
+        pq = self.solution_pq()
+        parts = []
+        for (p1, q1), (p2, q2) in zip(pq[:-1], pq[1:], strict=True):
+            n = max(2, math.ceil(math.hypot(p2 - p1, q2 - q1) / step_m) + 1)
+            t = np.linspace(0.0, 1.0, n)[:-1]
+            parts.append(self.frame.to_enu(p1 + t * (p2 - p1), q1 + t * (q2 - q1)))
+        parts.append(self.frame.to_enu(pq[-1:, 0], pq[-1:, 1]))
+        return np.vstack(parts)
+
+    def tree(self) -> tuple[np.ndarray, np.ndarray]:
+        """The search graph for drawing: vertices (m×2 ENU) and edges (k×2 indices)."""
+        data = ob.PlannerData(self.si)
+        self.planner.getPlannerData(data)
+        n = data.numVertices()
+        pq = np.array(
+            [(data.getVertex(i).getState()[0], data.getVertex(i).getState()[1]) for i in range(n)]
+        ).reshape(-1, 2)
+        edges = [(i, j) for i in range(n) for j in data.getEdges(i)]
+        xy = self.frame.to_enu(pq[:, 0], pq[:, 1]) if n else np.zeros((0, 2))
+        return xy, np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+
+
+if ob is not None:
+
+    class _LateralObjective(ob.PathLengthOptimizationObjective):
+        """PathLength (Euclidean heuristic, direct informed sampling) with the lateral
+        metric as the true motion cost."""
+
+        def __init__(self, si: object, search: Search) -> None:
+            super().__init__(si)
+            self._search = search
+
+        def motionCost(self, a: object, b: object) -> object:  # noqa: N802 - OMPL's name
+            return ob.Cost(self._search.motion_cost(a[0], a[1], b[0], b[1]))  # type: ignore[index]
+
+    class _MotionValidator(ob.MotionValidator):
+        """Checks (p, q) motions as ENU points ≤ ``check_step_m`` apart (vectorised)."""
+
+        def __init__(self, si: object, search: Search) -> None:
+            super().__init__(si)
+            self._search = search
+
+        def checkMotion(self, a: object, b: object, *_: object) -> bool:  # noqa: N802
+            return self._search.edge_free(a[0], a[1], b[0], b[1])  # type: ignore[index]
+
+
+def clearance_of_hull(width_m: float, margin_m: float) -> float:
+    """The planner's clearance (m): the hull's half-width plus the margin."""
+    return 0.5 * float(width_m) + float(margin_m)
+
+
+class LateralPlanner:
+    """Plans local paths along a global path through an occupancy grid (module doc)."""
+
+    def __init__(
+        self, params: PlannerParams, collision: CollisionParams, clearance_m: float
+    ) -> None:
+        self.params, self.collision, self.clearance = params, collision, float(clearance_m)
+
+    def window(
+        self, frame: CurvilinearFrame, boat_xy: np.ndarray, stochastic: bool, p_hint: float | None
+    ) -> Window:
+        """The sampling window for the boat at ``boat_xy`` (root not yet checked)."""
+        P = self.params
+        pb, qb = frame.from_enu(np.asarray(boat_xy, float), p_hint)
+        pb, qb = float(pb), float(qb)
+        half = 0.5 * (P.window_width_stochastic_m if stochastic else P.window_width_m)
+        p_end = min(pb + P.window_length_m, frame.length)
+        p_end = max(p_end, pb)
+        return Window(
+            p_min=min(pb, p_end) - P.behind_m,
+            p_max=max(p_end, pb) + 1e-6,
+            q_min=min(-half, qb - 1.0),
+            q_max=max(half, qb + 1.0),
+            boat=(pb, qb),
+            root=(p_end, 0.0),
+            p_end=p_end,
+        )
+
+    def field_for(self, grid: Grid, frame: CurvilinearFrame, w: Window) -> ClearanceField:
+        """The clearance field over the ENU box that holds the window."""
+        ps = np.linspace(w.p_min, w.p_max, max(2, math.ceil((w.p_max - w.p_min) / 2) + 1))
+        qs = np.linspace(w.q_min, w.q_max, max(2, math.ceil((w.q_max - w.q_min) / 2) + 1))
+        pp, qq = np.meshgrid(ps, qs)
+        xy = frame.to_enu(pp.ravel(), qq.ravel())
+        box = (*xy.min(axis=0), *xy.max(axis=0))
+        return ClearanceField(grid, self.clearance, self.collision, box)  # type: ignore[arg-type]
+
+    def connectivity(
+        self, frame: CurvilinearFrame, fld: ClearanceField, w: Window
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+        """Free-cell labels of the (p, q) raster of ``w``: (labels, ps, qs, boat label;
+        0 when the boat's own cell is not free)."""
+        step = self.params.lattice_m
+        ps = np.arange(w.p_min, w.p_max + 1e-9, step)
+        qs = np.arange(w.q_min, w.q_max + 1e-9, step)
+        pp, qq = np.meshgrid(ps, qs, indexing="ij")
+        free = fld.free(frame.to_enu(pp, qq))
+        labels, _ = ndimage.label(free, structure=np.ones((3, 3), dtype=bool))
+        ib = int(np.clip(np.rint((w.boat[0] - w.p_min) / step), 0, len(ps) - 1))
+        jb = int(np.clip(np.rint((w.boat[1] - w.q_min) / step), 0, len(qs) - 1))
+        boat_label = int(labels[ib, jb])
+        if boat_label == 0:  # the nearest raster point may sit in the obstacle's clearance
+            near = labels[max(0, ib - 2) : ib + 3, max(0, jb - 2) : jb + 3]
+            cand = near[near > 0]
+            boat_label = int(np.bincount(cand).argmax()) if cand.size else 0
+        return labels, ps, qs, boat_label
+
+    def plan(
+        self,
+        grid: Grid | None,
+        global_path: np.ndarray | CurvilinearFrame,
+        boat_xy: np.ndarray,
+        edge_id: int = -1,
+        p_hint: float | None = None,
+        on_solution: Callable[[Plan], None] | None = None,
+        improve_s: float | None = None,
+    ) -> Plan:
+        """Plan from ``boat_xy`` (ENU m) along ``global_path`` (n×2 ENU or a frame) through
+        ``grid`` (None: no map, the global path unchecked). ``on_solution`` is called with
+        the first solution and with every better one (the node publishes them)."""
+        t0 = time.perf_counter()
+        frame = (
+            global_path
+            if isinstance(global_path, CurvilinearFrame)
+            else CurvilinearFrame(global_path)
+        )
+        w = self.window(frame, boat_xy, edge_id >= 0, p_hint)
+
+        def ms() -> float:
+            return (time.perf_counter() - t0) * 1e3
+
+        def done(plan: Plan) -> Plan:
+            plan.planning_ms, plan.window = ms(), w
+            return plan
+
+        rest = frame.resample(w.boat[0], frame.length, self.params.output_step_m)
+        if grid is None:
+            return done(Plan(True, rest, frame.length - w.boat[0], trivial=True, reason="no map"))
+        fld = self.field_for(grid, frame, w)
+        fld.relax_near(float(boat_xy[0]), float(boat_xy[1]), self.collision.relax_radius_m)
+        ahead = frame.resample(w.p_min + self.params.behind_m, w.p_end, 0.5)
+        joined = np.vstack([np.asarray(boat_xy, float)[None], ahead[1:]]) if len(ahead) else ahead
+        if fld.path_free(ahead) and fld.path_free(joined[:2]):
+            return done(Plan(True, rest, frame.length - w.boat[0], trivial=True))
+        if not fld.free(np.asarray(boat_xy, float)[None])[0]:
+            return done(Plan(False, np.zeros((0, 2)), math.inf, reason="boat in an obstacle"))
+        labels, ps, qs, lb = self.connectivity(frame, fld, w)
+        if lb == 0:
+            return done(Plan(False, np.zeros((0, 2)), math.inf, reason="boat boxed in"))
+        reach = labels == lb
+        end_i = np.nonzero(reach.any(axis=1))[0]
+        if end_i.size == 0 or ps[end_i.max()] < w.p_end - max(self.params.window_length_m / 4, 2):
+            return done(
+                Plan(False, np.zeros((0, 2)), math.inf, reason="no free way through the window")
+            )
+        root = (w.p_end, 0.0)
+        if not fld.free(frame.to_enu(np.array([w.p_end]), np.zeros(1)))[0] or not reach[-1].any():
+            i = int(end_i.max())
+            j = int(np.argmin(np.where(reach[i], np.abs(qs), np.inf)))
+            root = (float(ps[i]), float(qs[j]))
+        w = Window(w.p_min, w.p_max, w.q_min, w.q_max, w.boat, root, w.p_end)
+        search = Search(frame, fld, w, self.params, self.collision.unknown_cost)
+        tail = (
+            frame.resample(w.p_end, frame.length, self.params.output_step_m)[1:]
+            if root == (w.p_end, 0.0)
+            else np.zeros((0, 2))
+        )
+        plan = Plan(False, np.zeros((0, 2)), math.inf, reason="no solution yet", search=search)
+        deadline = t0 + self.params.first_solution_s
+        while time.perf_counter() < deadline:
+            if search.improve(deadline - time.perf_counter()):
+                break
+        if not math.isfinite(search.best_cost):
+            plan.reason = f"no path found in {self.params.first_solution_s:g} s"
+            return done(plan)
+        plan.first_solution_ms = ms()
+
+        def publish() -> None:
+            plan.feasible, plan.reason = True, ""
+            plan.points = np.vstack([search.solution_enu(self.params.output_step_m), tail])
+            plan.cost = search.best_cost
+            plan.improvements += 1
+            if on_solution is not None:
+                on_solution(done(plan))
+
+        publish()
+        end = time.perf_counter() + (self.params.improve_s if improve_s is None else improve_s)
+        while (left := end - time.perf_counter()) > 0:
+            if search.improve(left):
+                publish()
+        return done(plan)
