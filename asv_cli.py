@@ -9,7 +9,8 @@ offers; the one module above every package (``common/`` imports nothing above it
     asv sim ...                            simulator tools               (sim.cli)
     asv perception ...                     train, eval, audit, export    (offline.perception.cli)
     asv controller ...                     thrust-model calibration      (offline.controller.cli)
-    asv map ...                            occupancy-grid snapshot       (services.mapper.cli)
+    asv map ...                            occupancy grid: PNG and .npz  (services.mapper.cli)
+    asv planner ...                        one offline local plan        (services.planner.cli)
     asv demo                               the main job (see README)
 
 Bus flags (``--vehicle``, ``--connect``, ``--wait``) default to ``$ASV_VEHICLE`` and
@@ -41,7 +42,8 @@ GROUPS = {
     "sim": ("sim.cli", "simulator tools: render camera frames, depth and masks"),
     "perception": ("offline.perception.cli", "water segmentation: train, eval, audit, export"),
     "controller": ("offline.controller.cli", "thrust-model calibration against a boat or the sim"),
-    "map": ("services.mapper.cli", "occupancy grid: snapshot to PNG"),
+    "map": ("services.mapper.cli", "occupancy grid: snapshot to PNG and .npz"),
+    "planner": ("services.planner.cli", "local planner: one offline plan"),
 }
 
 

@@ -35,7 +35,7 @@ from common.messages import OccupancyGrid
 
 @dataclass
 class CollisionParams:
-    """Collision settings ([planner.collision] in TOML)."""
+    """Collision settings (the planner service's [collision] TOML table)."""
 
     margin_m: float = 0.5
     """Clearance beyond the hull's half-width (m)."""

@@ -57,6 +57,7 @@ from __future__ import annotations
 
 import math
 import time
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -204,7 +205,7 @@ class Search:
         bounds.setHigh(1, window.q_max)
         space.setBounds(bounds)
         si = ob.SpaceInformation(space)
-        si.setStateValidityChecker(self._state_valid)
+        si.setStateValidityChecker(_weak_method(self._state_valid))
         self._validator = _MotionValidator(si, self)
         si.setMotionValidator(self._validator)
         si.setup()
@@ -314,6 +315,8 @@ class Search:
 
     def tree(self) -> tuple[np.ndarray, np.ndarray]:
         """The search graph for drawing: vertices (m×2 ENU) and edges (k×2 indices)."""
+        # OMPL 2.0.1's bindings then keep this search's space information and motion
+        # validator alive until exit (nanobind reports them then): for one-shot tools only
         data = ob.PlannerData(self.si)
         self.planner.getPlannerData(data)
         n = data.numVertices()
@@ -321,6 +324,7 @@ class Search:
             [(data.getVertex(i).getState()[0], data.getVertex(i).getState()[1]) for i in range(n)]
         ).reshape(-1, 2)
         edges = [(i, j) for i in range(n) for j in data.getEdges(i)]
+        data.clear()
         xy = self.frame.to_enu(pq[:, 0], pq[:, 1]) if n else np.zeros((0, 2))
         return xy, np.asarray(edges, dtype=np.int64).reshape(-1, 2)
 
@@ -333,7 +337,7 @@ if ob is not None:
 
         def __init__(self, si: object, search: Search) -> None:
             super().__init__(si)
-            self._search = search
+            self._search = weakref.proxy(search)  # no cycle through OMPL's C++ (it leaks)
 
         def motionCost(self, a: object, b: object) -> object:  # noqa: N802 - OMPL's name
             return ob.Cost(self._search.motion_cost(a[0], a[1], b[0], b[1]))  # type: ignore[index]
@@ -343,10 +347,22 @@ if ob is not None:
 
         def __init__(self, si: object, search: Search) -> None:
             super().__init__(si)
-            self._search = search
+            self._search = weakref.proxy(search)
 
         def checkMotion(self, a: object, b: object, *_: object) -> bool:  # noqa: N802
             return self._search.edge_free(a[0], a[1], b[0], b[1])  # type: ignore[index]
+
+
+def _weak_method(method: Callable[[object], bool]) -> Callable[[object], bool]:
+    """A callable for OMPL that does not keep its object alive (OMPL's C++ holding a
+    strong reference to the search would make every search immortal)."""
+    ref = weakref.WeakMethod(method)  # type: ignore[arg-type]
+
+    def call(state: object) -> bool:
+        m = ref()
+        return bool(m(state)) if m is not None else False
+
+    return call
 
 
 def clearance_of_hull(width_m: float, margin_m: float) -> float:
@@ -391,6 +407,15 @@ class LateralPlanner:
         box = (*xy.min(axis=0), *xy.max(axis=0))
         return ClearanceField(grid, self.clearance, self.collision, box)  # type: ignore[arg-type]
 
+    def search_field(
+        self, grid: Grid, frame: CurvilinearFrame, w: Window, boat_xy: np.ndarray
+    ) -> ClearanceField:
+        """:meth:`field_for` relaxed within ``relax_radius_m`` of the boat: the field
+        :meth:`plan` searches (and :mod:`.lattice`'s reference solves on)."""
+        fld = self.field_for(grid, frame, w)
+        fld.relax_near(float(boat_xy[0]), float(boat_xy[1]), self.collision.relax_radius_m)
+        return fld
+
     def connectivity(
         self, frame: CurvilinearFrame, fld: ClearanceField, w: Window
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
@@ -420,6 +445,7 @@ class LateralPlanner:
         p_hint: float | None = None,
         on_solution: Callable[[Plan], None] | None = None,
         improve_s: float | None = None,
+        first_solution_s: float | None = None,
     ) -> Plan:
         """Plan from ``boat_xy`` (ENU m) along ``global_path`` (n×2 ENU or a frame) through
         ``grid`` (None: no map, the global path unchecked). ``on_solution`` is called with
@@ -442,8 +468,7 @@ class LateralPlanner:
         rest = frame.resample(w.boat[0], frame.length, self.params.output_step_m)
         if grid is None:
             return done(Plan(True, rest, frame.length - w.boat[0], trivial=True, reason="no map"))
-        fld = self.field_for(grid, frame, w)
-        fld.relax_near(float(boat_xy[0]), float(boat_xy[1]), self.collision.relax_radius_m)
+        fld = self.search_field(grid, frame, w, boat_xy)
         ahead = frame.resample(w.p_min + self.params.behind_m, w.p_end, 0.5)
         joined = np.vstack([np.asarray(boat_xy, float)[None], ahead[1:]]) if len(ahead) else ahead
         if fld.path_free(ahead) and fld.path_free(joined[:2]):
@@ -472,12 +497,13 @@ class LateralPlanner:
             else np.zeros((0, 2))
         )
         plan = Plan(False, np.zeros((0, 2)), math.inf, reason="no solution yet", search=search)
-        deadline = t0 + self.params.first_solution_s
+        first_s = self.params.first_solution_s if first_solution_s is None else first_solution_s
+        deadline = t0 + first_s
         while time.perf_counter() < deadline:
             if search.improve(deadline - time.perf_counter()):
                 break
         if not math.isfinite(search.best_cost):
-            plan.reason = f"no path found in {self.params.first_solution_s:g} s"
+            plan.reason = f"no path found in {first_s:g} s of search"
             return done(plan)
         plan.first_solution_ms = ms()
 

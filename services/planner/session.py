@@ -1,0 +1,266 @@
+"""When to plan and what to publish: the planner service's decisions over time, with the
+clock passed in (no Zenoh; ``node`` wires it).
+
+Source: Huang, Dugmag, Barfoot, Shkurti, "Stochastic Planning for ASV Navigation Using
+Satellite Images" (ICRA 2023), Sec. "Local Path Tracking and Control" (follow the global
+path, veer around obstacles in the occupancy grid, replan as the window slides); the
+replanning triggers are this project's (docs/architecture.md, "planner").
+
+A :class:`PlannerSession` holds the current global path (as a
+:class:`~.curvilinear.CurvilinearFrame`), the boat's progress along it and the current
+plan. :meth:`PlannerSession.step` is called at the planning rate with the newest inputs and
+plans when
+
+* the global path changed (another ``action_id`` or other points),
+* ``planner/replan`` was asked (the controller's evasive manoeuvre, the executor),
+* newly occupied cells cut the current path inside the window ahead (checked on every new
+  grid at the planner's clearance),
+* the boat came within ``slide_margin_m`` of the end of the searched window (the window
+  slides; a plan that is the global path itself needs no sliding),
+* the current plan veers but the global path in the window became free (back on it), or
+* the last attempt found no path (retried every step).
+
+Since OMPL's BITstar cannot keep its tree across a moved goal (see
+:mod:`.lateral_bitstar`), each of these is a new search; a path that is still free is kept
+as it is. While no collision-free path exists, nothing is published for
+``infeasible_after_s`` (clock s; the controller holds on a stale path after 1 s anyway),
+then a path with ``feasible = false`` is, on every step, until a path is found.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from services.planner.collision import ClearanceField, Grid
+from services.planner.curvilinear import CurvilinearFrame
+from services.planner.lateral_bitstar import LateralPlanner, Plan
+
+
+@dataclass(frozen=True)
+class GlobalPathIn:
+    """The executor's current action: ``points`` n×2 ENU m; ``edge_id`` ≥ 0 while
+    attempting a stochastic edge."""
+
+    action_id: str
+    points: np.ndarray
+    edge_id: int = -1
+
+    def same_as(self, other: GlobalPathIn | None) -> bool:
+        return (
+            other is not None
+            and other.action_id == self.action_id
+            and other.edge_id == self.edge_id
+            and other.points.shape == self.points.shape
+            and bool(np.allclose(other.points, self.points, atol=1e-6))
+        )
+
+
+@dataclass(frozen=True)
+class PathOut:
+    """What to publish on ``planner/local_path``: points n×2 ENU, feasible, cost."""
+
+    points: np.ndarray
+    feasible: bool
+    cost: float
+
+
+@dataclass
+class StepResult:
+    """The outcome of one step: ``status`` ok/degraded with ``message``; ``planned`` the
+    reason a plan ran ("" when none); ``plan`` the plan that ran."""
+
+    status: str
+    message: str
+    planned: str = ""
+    plan: Plan | None = None
+
+
+def polyline_length(xy: np.ndarray) -> np.ndarray:
+    """Cumulative ENU length (m) along the polyline ``xy`` (n×2)."""
+    if len(xy) == 0:
+        return np.zeros(0)
+    return np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+
+
+class PlannerSession:
+    """The planner service's state over time (module doc)."""
+
+    def __init__(
+        self,
+        planner: LateralPlanner,
+        infeasible_after_s: float = 1.0,
+        slide_margin_m: float = 10.0,
+    ) -> None:
+        self.planner = planner
+        self.infeasible_after_s = float(infeasible_after_s)
+        self.slide_margin_m = float(slide_margin_m)
+        self.global_path: GlobalPathIn | None = None
+        self.frame: CurvilinearFrame | None = None
+        self.progress: float | None = None
+        self.plan: Plan | None = None
+        self.current: PathOut | None = None
+        """The path to publish now (None: nothing)."""
+        self.infeasible_since: float | None = None
+        self.infeasible_reason = ""
+        self._grid_checked: int = -1
+        self.counters: dict[str, int] = {}
+
+    def _count(self, key: str) -> None:
+        self.counters[key] = self.counters.get(key, 0) + 1
+
+    def set_global_path(self, gp: GlobalPathIn) -> bool:
+        """Take a new global path; True when it differs from the current one."""
+        if gp.same_as(self.global_path):
+            return False
+        self.global_path = gp
+        self.frame = CurvilinearFrame(gp.points)
+        self.progress = None
+        self.plan = None
+        self.current = None
+        return True
+
+    def _window_ahead(self, xy: np.ndarray, boat: np.ndarray) -> np.ndarray:
+        """The part of polyline ``xy`` from its point nearest the boat to one window length
+        further (m of length along it)."""
+        if len(xy) < 2:
+            return xy
+        i = int(np.argmin(np.hypot(*(xy - boat).T)))
+        s = polyline_length(xy[i:])
+        keep = s <= self.planner.params.window_length_m
+        return xy[i:][keep] if keep.sum() >= 2 else xy[i : i + 2]
+
+    def _free(self, grid: Grid, xy: np.ndarray, boat: np.ndarray) -> bool:
+        if len(xy) < 2:
+            return True
+        pad = self.planner.clearance + 1.0
+        box = (*(xy.min(axis=0) - pad), *(xy.max(axis=0) + pad))
+        fld = ClearanceField(grid, self.planner.clearance, self.planner.collision, box)  # type: ignore[arg-type]
+        fld.relax_near(float(boat[0]), float(boat[1]), self.planner.collision.relax_radius_m)
+        return fld.path_free(xy)
+
+    def reason_to_plan(
+        self, boat: np.ndarray, grid: Grid | None, grid_seq: int, replan: str | None
+    ) -> str:
+        """Why a plan should run now ("" when the current path stands)."""
+        plan = self.plan
+        if plan is None:
+            return "new global path"
+        if replan:
+            return f"requested: {replan}"
+        if not plan.feasible:
+            return "retry: no path yet"
+        if grid is None or grid_seq == self._grid_checked:
+            return ""
+        self._grid_checked = grid_seq
+        if self.current is not None and not self._free(
+            grid, self._window_ahead(self.current.points, boat), boat
+        ):
+            return "path cut by new obstacles"
+        if plan.trivial or plan.window is None:
+            return ""
+        if self.progress is not None and self.progress > plan.window.p_end - self.slide_margin_m:
+            if plan.window.p_end < self.frame.length - 1e-6:  # type: ignore[union-attr]
+                return "window slid"
+        assert self.frame is not None and self.progress is not None
+        ahead = self.frame.resample(
+            self.progress, self.progress + self.planner.params.window_length_m, 0.5
+        )
+        if self._free(grid, ahead, boat):
+            return "global path free again"
+        return ""
+
+    def step(
+        self,
+        now: float,
+        boat_xy: np.ndarray | None,
+        grid: Grid | None,
+        grid_seq: int = 0,
+        replan: str | None = None,
+        on_solution: Callable[[PathOut], None] | None = None,
+        first_solution_s: float | None = None,
+    ) -> StepResult:
+        """One planning step at clock time ``now`` (s) with the newest boat position
+        (ENU m), grid (``grid_seq`` numbers grids so that each is checked once) and
+        replan request; ``on_solution`` receives each new path as soon as it exists."""
+        if self.global_path is None or self.frame is None:
+            self.current = None
+            return StepResult("ok", "idle: no global path")
+        if boat_xy is None:
+            return StepResult("degraded", "no odometry")
+        boat = np.asarray(boat_xy, float)
+        p, _q = self.frame.from_enu(boat, self.progress)
+        self.progress = float(p)
+        why = self.reason_to_plan(boat, grid, grid_seq, replan)
+        if not why:
+            return self._result(now, grid)
+        self._count("plans")
+        if why.startswith("requested"):
+            self._count("replans_requested")
+        elif why == "path cut by new obstacles":
+            self._count("path_cut")
+        elif why == "window slid":
+            self._count("window_slides")
+
+        def solved(pl: Plan) -> None:
+            out = PathOut(pl.points.copy(), True, float(pl.cost))
+            self.current = out
+            if on_solution is not None:
+                on_solution(out)
+
+        plan = self.planner.plan(
+            grid,
+            self.frame,
+            boat,
+            edge_id=self.global_path.edge_id,
+            p_hint=self.progress,
+            on_solution=solved,
+            first_solution_s=first_solution_s,
+        )
+        self._grid_checked = grid_seq
+        if plan.feasible:
+            self.plan = plan
+            self.infeasible_since = None
+            self._count("trivial" if plan.trivial else "searches")
+            if plan.trivial:
+                solved(plan)
+        else:
+            self._count("no_path")
+            still_ok = (
+                self.plan is not None
+                and self.plan.feasible
+                and self.current is not None
+                and grid is not None
+                and self._free(grid, self._window_ahead(self.current.points, boat), boat)
+            )
+            if not still_ok:
+                self.plan = plan
+                self.current = None
+                if self.infeasible_since is None:
+                    self.infeasible_since = now
+                self.infeasible_reason = plan.reason
+        res = self._result(now, grid)
+        res.planned, res.plan = why, plan
+        return res
+
+    def _result(self, now: float, grid: Grid | None) -> StepResult:
+        if self.infeasible_since is not None:
+            waited = now - self.infeasible_since
+            if waited >= self.infeasible_after_s:
+                self.current = PathOut(np.zeros((0, 2)), False, math.inf)
+            return StepResult(
+                "degraded", f"no collision-free path for {waited:.1f} s: {self.infeasible_reason}"
+            )
+        plan = self.plan
+        if grid is None:
+            return StepResult("degraded", "no map: following the global path unchecked")
+        if plan is not None and plan.trivial:
+            return StepResult("ok", "on the global path (no obstacle in the window)")
+        return StepResult("ok", "veering around obstacles")
+
+    def publishable(self) -> PathOut | None:
+        """The path to (re)publish now, or None."""
+        return self.current
