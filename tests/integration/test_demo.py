@@ -8,7 +8,7 @@ from __future__ import annotations
 import cv2
 from support.helpers import run_asv
 
-ONBOARD = ("sim", "vehicle", "perception", "sonar", "mapper")
+ONBOARD = ("sim", "vehicle", "perception", "sonar", "mapper", "planner")
 
 
 def test_asv_demo_plans_runs_the_sim_stack_and_maps(tmp_path) -> None:  # noqa: ANN001
@@ -25,7 +25,8 @@ def test_asv_demo_plans_runs_the_sim_stack_and_maps(tmp_path) -> None:  # noqa: 
     }
     for name in ONBOARD:
         assert rows.get(name) == "ok", (name, rows)
-    # The controller has no planner to follow yet: it holds, and says so.
+    # No executor gives the planner a global path yet: the planner idles, so the
+    # controller has no local path: it holds, and says so.
     assert rows.get("controller") == "degraded" and "local" in r.stdout
     img = cv2.imread(str(out / "map.png"))
     assert img is not None and img.shape[0] > 100 and img.shape[1] > 100

@@ -114,9 +114,7 @@ def test_rock_garden_narrow_gap_closed_wide_gap_found_only_when_stochastic() -> 
     assert not default.feasible
     # proven at once from the window's free cells, not by running out of search time
     assert "no free way" in default.reason and default.planning_ms < 1000
-    wide = planner().plan(
-        g, straight(), np.array([0.0, 0.0]), edge_id=3, first_solution_s=FIRST_S
-    )
+    wide = planner().plan(g, straight(), np.array([0.0, 0.0]), edge_id=3, first_solution_s=FIRST_S)
     assert wide.feasible
     assert_clear(g, wide.points)
     at_wall = wide.points[np.abs(wide.points[:, 0] - 25) < 1.0]
