@@ -162,29 +162,24 @@ class ClearanceField:
             return (x - rx) ** 2 + (y - ry) ** 2 <= r * r
         return False
 
-    def unknown_point(self, x: float, y: float) -> bool:
-        """:meth:`unknown` of one point, in plain Python."""
-        col = int((x - self.x0) // self.res)
-        row = int((y - self.y0) // self.res)
-        if not (0 <= row < self.shape[0] and 0 <= col < self.shape[1]):
-            return True
-        return int(self._code[row, col]) >= 4
-
-    def all_free(self, xy: np.ndarray) -> bool:
-        """:meth:`free` of all of ``xy`` (n×2), with as few numpy calls as possible."""
+    def check(self, xy: np.ndarray) -> tuple[bool, float]:
+        """(all of ``xy`` (n×2) free, fraction of ``xy`` in unknown cells), with as few
+        numpy calls as possible (points outside the field: not free, unknown)."""
         col = ((xy[:, 0] - self.x0) // self.res).astype(np.intp)
         row = ((xy[:, 1] - self.y0) // self.res).astype(np.intp)
         h, w = self.shape
         if row.min() < 0 or col.min() < 0 or row.max() >= h or col.max() >= w:
-            return False
-        c = self._code[row, col] & 3
+            return False, 1.0
+        code = self._code[row, col]
+        unknown = float(np.count_nonzero(code >= 4)) / len(code)
+        c = code & 3
         if (c == 2).all():
-            return True
+            return True, unknown
         if self._relax is None or (c == 0).any():
-            return False
+            return False, unknown
         rx, ry, r = self._relax
         near = (xy[:, 0] - rx) ** 2 + (xy[:, 1] - ry) ** 2 <= r * r
-        return bool(((c == 2) | near).all())
+        return bool(((c == 2) | near).all()), unknown
 
     def _index(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         col = np.floor((xy[..., 0] - self.x0) / self.res).astype(np.int64)

@@ -28,8 +28,17 @@ do not make the projection jump to another leg of the path.
 from __future__ import annotations
 
 import bisect
+import functools
 
 import numpy as np
+
+
+@functools.lru_cache(maxsize=4096)
+def _unit_steps(n: int) -> np.ndarray:
+    """linspace(0, 1, n), cached (read-only)."""
+    t = np.linspace(0.0, 1.0, n)
+    t.setflags(write=False)
+    return t
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -89,6 +98,18 @@ class CurvilinearFrame:
         a = self.points[i] + q_arr[..., None] * self.miters[i]
         b = self.points[i + 1] + q_arr[..., None] * self.miters[i + 1]
         return (1.0 - t)[..., None] * a + t[..., None] * b
+
+    def motion(self, p1: float, q1: float, p2: float, q2: float, n: int) -> np.ndarray:
+        """ENU points (n×2) of the straight (p, q) motion from (p1, q1) to (p2, q2), evenly
+        spaced in (p, q), ends included (:meth:`to_enu` with fewer numpy calls)."""
+        t = _unit_steps(n)
+        p = p1 + t * (p2 - p1)
+        q = (q1 + t * (q2 - q1))[:, None]
+        i = np.searchsorted(self.s, p, side="right") - 1
+        np.clip(i, 0, len(self.seg_len) - 1, out=i)
+        u = ((p - self.s[i]) / self.seg_len[i])[:, None]
+        a = self.points[i] + q * self.miters[i]
+        return a + u * (self.points[i + 1] + q * self.miters[i + 1] - a)
 
     def point(self, p: float, q: float) -> tuple[float, float]:
         """:meth:`to_enu` of one (p, q), in plain Python (a few µs; for OMPL's callbacks)."""

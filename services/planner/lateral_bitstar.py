@@ -15,13 +15,22 @@ Satellite Images" (ICRA 2023), Sec. "Local Path Tracking and Control" (400 initi
 
 the Euclidean length weighted by the mean of 1 + α q² along the motion (VT&R's
 ``calc_weighted_dist``), times a penalty for the fraction of the motion through unknown
-cells (``CollisionParams.unknown_cost`` u). Since every factor is ≥ 1 the Euclidean
-distance is an admissible cost-to-go and cost-to-come, so the objective subclasses OMPL's
-``PathLengthOptimizationObjective`` overriding only ``motionCost``: its Euclidean heuristic
-keeps BIT* informed, and its direct informed sampler (the prolate hyperspheroid of the
-Euclidean metric) contains the informed set of the weighted metric, so informed sampling
-stays correct. α defaults to 0.05 per m²: VT&R's 0.5 is for a ±2.5 m corridor; at the
-30 m window's edge α = 0.05 weighs lateral travel 12×, at 2 m off the path 1.2×.
+cells (``CollisionParams.unknown_cost`` u; the fraction of the motion's collision-check
+points, ≤ 0.25 m apart, that lie in unknown cells). BIT* needs an admissible estimate of the best
+path's cost between two states (its cost-to-come and cost-to-go heuristics); the straight
+motion's cost is *not* one (a path that dips towards q = 0 can be cheaper), and OMPL's
+``PathLengthOptimizationObjective`` would use exactly that (its ``motionCostHeuristic`` is
+``motionCost``). Along any path, (1 + α q²)·√(dp² + dq²) ≥ √(dp² + dF²) with
+F(q) = q + α q³ / 3 (monotonic), so the cost is at least the straight distance in (p, F):
+
+    h = √(Δp² + (F(q2) − F(q1))²)  ≥  ‖(Δp, Δq)‖,
+
+admissible and tighter than the Euclidean distance. The objective subclasses
+``PathLengthOptimizationObjective`` overriding ``motionCost`` and ``motionCostHeuristic``
+with these; its direct informed sampler (the Euclidean prolate hyperspheroid) contains the
+informed set of this metric (Euclidean ≤ h ≤ cost), so informed sampling stays correct.
+α defaults to 0.05 per m²: VT&R's 0.5 is for a ±2.5 m corridor; at the 30 m window's
+edge α = 0.05 weighs travel 12×, at 2 m off the path 1.2×.
 
 **Window and direction.** The search space is the box p ∈ [p_boat − 2 m, p_end],
 q ∈ [−W/2, W/2] (W = 30 m, 60 m when attempting a stochastic edge), p_end = p_boat + 40 m
@@ -100,6 +109,10 @@ class PlannerParams:
     """The window starts this far (m) behind the boat's projection."""
     rewire_factor: float = 1.1
     """BIT*'s rewiring radius factor (OMPL's default)."""
+    k_nearest: bool = False
+    """BIT*'s k-nearest neighbourhood instead of its r-disc (OMPL's default: r-disc)."""
+    just_in_time_sampling: bool = False
+    """BIT*'s just-in-time sampling (samples drawn only where the search reaches)."""
     improve_s: float = 0.3
     """Wall time (s) spent improving after the first solution."""
     first_solution_s: float = 1.0
@@ -120,6 +133,12 @@ class PlannerParams:
             raise ValueError("window sizes must be > 0")
         if self.lattice_m <= 0 or self.output_step_m <= 0:
             raise ValueError("lattice_m and output_step_m must be > 0")
+
+
+def motion_samples(bound_m: float, step_m: float) -> int:
+    """Number of evenly spaced points (ends included) that check a motion of ENU length at
+    most ``bound_m`` at ≤ ``step_m`` spacing."""
+    return max(2, math.ceil(bound_m / step_m) + 1)
 
 
 def lateral_cost(
@@ -193,9 +212,8 @@ class Search:
         _seed_ompl(params.seed)
         self.frame, self.field, self.window, self.params = frame, field_, window, params
         self.alpha, self.unknown_cost = params.lateral_weight, unknown_cost
-        self._cache: dict[tuple[float, float, float, float], bool] = {}
-        self._unknown: dict[tuple[float, float, float, float], float] = {}
-        self.unknown_step_m = 1.0
+        self._cache: dict[tuple[float, float, float, float], tuple[bool, float]] = {}
+        self.step = field_.params.check_step_m
         self.checks = 0
         space = ob.RealVectorStateSpace(2)
         bounds = ob.RealVectorBounds(2)
@@ -221,6 +239,10 @@ class Search:
         planner.setSamplesPerBatch(params.initial_samples)
         planner.setRewireFactor(params.rewire_factor)
         planner.setPruning(False)
+        if params.k_nearest:  # OMPL warns when told its default
+            planner.setUseKNearest(True)
+        if params.just_in_time_sampling:
+            planner.setJustInTimeSampling(True)
         planner.setStopOnSolnImprovement(True)
         planner.setup()
         self.space, self.si, self.pdef, self.planner = space, si, pdef, planner
@@ -231,14 +253,14 @@ class Search:
     def _state_valid(self, s: object) -> bool:
         return self.field.free_point(*self.frame.point(s[0], s[1]))  # type: ignore[index]
 
-    def edge_free(self, p1: float, q1: float, p2: float, q2: float) -> bool:
-        """True when the straight (p, q) motion is free, checked as ENU points at most
-        ``check_step_m`` apart (cached per motion)."""
+    def edge(self, p1: float, q1: float, p2: float, q2: float) -> tuple[bool, float]:
+        """(free, fraction of its points in unknown cells) of the straight (p, q) motion,
+        from its ENU points at most ``check_step_m`` apart (cached per motion)."""
         key = (p1, q1, p2, q2) if (p1, q1) <= (p2, q2) else (p2, q2, p1, q1)
         hit = self._cache.get(key)
         if hit is None:
             self.checks += 1
-            hit = self.field.all_free(self.motion_enu(p1, q1, p2, q2))
+            hit = self.field.check(self.motion_enu(p1, q1, p2, q2))
             if len(self._cache) > 200_000:
                 self._cache.clear()
             self._cache[key] = hit
@@ -248,28 +270,13 @@ class Search:
         """ENU points of the straight (p, q) motion, at most ``check_step_m`` apart (the
         count from the frame's bound on the ENU length)."""
         bound = self.frame.enu_length_bound(p2 - p1, q2 - q1, max(abs(q1), abs(q2)))
-        n = max(2, math.ceil(bound / self.field.params.check_step_m) + 1)
-        t = np.linspace(0.0, 1.0, n)
-        return self.frame.to_enu(p1 + t * (p2 - p1), q1 + t * (q2 - q1))
+        return self.frame.motion(p1, q1, p2, q2, motion_samples(bound, self.step))
 
-    def unknown_fraction(self, p1: float, q1: float, p2: float, q2: float) -> float:
-        """Fraction of the motion through unknown cells, from points about 1 m apart
-        (plain Python: the cost is asked for far more motions than are checked)."""
-        key = (p1, q1, p2, q2) if (p1, q1) <= (p2, q2) else (p2, q2, p1, q1)
-        hit = self._unknown.get(key)
-        if hit is not None:
-            return hit
-        bound = self.frame.enu_length_bound(p2 - p1, q2 - q1, max(abs(q1), abs(q2)))
-        n = min(16, max(2, math.ceil(bound / self.unknown_step_m) + 1))
-        hits = 0
-        point, unknown = self.frame.point, self.field.unknown_point
-        for k in range(n):
-            t = k / (n - 1)
-            hits += unknown(*point(p1 + t * (p2 - p1), q1 + t * (q2 - q1)))
-        if len(self._unknown) > 200_000:
-            self._unknown.clear()
-        self._unknown[key] = hits / n
-        return hits / n
+    def heuristic(self, p1: float, q1: float, p2: float, q2: float) -> float:
+        """An admissible estimate of the cost of the best path between two states:
+        hypot(Δp, F(q2) − F(q1)) with F(q) = q + α q³ / 3 (module doc)."""
+        a3 = self.alpha / 3.0
+        return math.hypot(p2 - p1, (q2 - q1) + a3 * (q2 * q2 * q2 - q1 * q1 * q1))
 
     def motion_cost(self, p1: float, q1: float, p2: float, q2: float) -> float:
         """The lateral metric of the motion times the unknown-cell penalty."""
@@ -277,7 +284,7 @@ class Search:
         base = w * math.hypot(p2 - p1, q2 - q1)
         if self.unknown_cost <= 0 or not self.field.any_unknown:
             return base
-        return base * (1.0 + self.unknown_cost * self.unknown_fraction(p1, q1, p2, q2))
+        return base * (1.0 + self.unknown_cost * self.edge(p1, q1, p2, q2)[1])
 
     # -- search -------------------------------------------------------------------------
     def improve(self, budget_s: float) -> bool:
@@ -338,9 +345,15 @@ if ob is not None:
         def __init__(self, si: object, search: Search) -> None:
             super().__init__(si)
             self._search = weakref.proxy(search)  # no cycle through OMPL's C++ (it leaks)
+            self._a3 = search.alpha / 3.0
 
         def motionCost(self, a: object, b: object) -> object:  # noqa: N802 - OMPL's name
             return ob.Cost(self._search.motion_cost(a[0], a[1], b[0], b[1]))  # type: ignore[index]
+
+        def motionCostHeuristic(self, a: object, b: object) -> object:  # noqa: N802
+            # Search.heuristic, inlined: BIT* asks for it ~30 000 times per search
+            q1, q2 = a[1], b[1]  # type: ignore[index]
+            return ob.Cost(math.hypot(b[0] - a[0], (q2 - q1) + self._a3 * (q2**3 - q1**3)))  # type: ignore[index]
 
     class _MotionValidator(ob.MotionValidator):
         """Checks (p, q) motions as ENU points ≤ ``check_step_m`` apart (vectorised)."""
@@ -350,7 +363,7 @@ if ob is not None:
             self._search = weakref.proxy(search)
 
         def checkMotion(self, a: object, b: object, *_: object) -> bool:  # noqa: N802
-            return self._search.edge_free(a[0], a[1], b[0], b[1])  # type: ignore[index]
+            return self._search.edge(a[0], a[1], b[0], b[1])[0]  # type: ignore[index]
 
 
 def _weak_method(method: Callable[[object], bool]) -> Callable[[object], bool]:
@@ -485,7 +498,10 @@ class LateralPlanner:
                 Plan(False, np.zeros((0, 2)), math.inf, reason="no free way through the window")
             )
         root = (w.p_end, 0.0)
-        if not fld.free(frame.to_enu(np.array([w.p_end]), np.zeros(1)))[0] or not reach[-1].any():
+        i_end = int(np.clip(np.rint((w.p_end - w.p_min) / self.params.lattice_m), 0, len(ps) - 1))
+        j0 = int(np.argmin(np.abs(qs)))
+        root_free = bool(fld.free(frame.to_enu(np.array([w.p_end]), np.zeros(1)))[0])
+        if not (root_free and reach[i_end, j0]):  # blocked, or walled off from the boat
             i = int(end_i.max())
             j = int(np.argmin(np.where(reach[i], np.abs(qs), np.inf)))
             root = (float(ps[i]), float(qs[j]))

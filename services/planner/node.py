@@ -17,6 +17,9 @@ The callbacks only store the newest inputs. Two timers:
 
 ``planner/replan`` (``ReplanRequest``) answers ``ok`` at once and plans at the next step.
 
+Occupied cells stay obstacles for ``obstacle_memory_s`` (30 clock s) after they were last
+seen (:mod:`.memory`): the fused grid can lose a rock while the boat avoids it.
+
 Clearance: the vehicle description's hull half-width plus ``collision.margin_m``
 (``vehicle_description`` as everywhere: "" = ``ASV_VEHICLE_DESCRIPTION``, else heron).
 
@@ -30,6 +33,7 @@ average of the time to a first solution.
 
 from __future__ import annotations
 
+import logging
 import threading
 from dataclasses import dataclass, field
 
@@ -41,6 +45,7 @@ from common.messages import GlobalPath, LocalPath, OccupancyGrid, Odom, ReplanRe
 from common.service import Service, ServiceConfig, run_service
 from services.planner.collision import CollisionParams, Grid
 from services.planner.lateral_bitstar import LateralPlanner, PlannerParams, clearance_of_hull
+from services.planner.memory import ObstacleMemory
 from services.planner.session import GlobalPathIn, PathOut, PlannerSession
 
 
@@ -61,6 +66,8 @@ class PlannerConfig(ServiceConfig):
     """Replan when the boat is this close (m of arc length) to the searched window's end."""
     stale_s: float = 1.0
     """Odometry older than this (clock s) counts as none."""
+    obstacle_memory_s: float = 30.0
+    """Occupied cells stay obstacles this long (clock s) after last seen (``memory``)."""
     planner: PlannerParams = field(default_factory=PlannerParams)
     collision: CollisionParams = field(default_factory=CollisionParams)
 
@@ -96,6 +103,9 @@ class PlannerNode(Service):
         cfg: PlannerConfig = self.config  # type: ignore[assignment]
         self.cfg = cfg
         self.session = PlannerSession(make_planner(cfg), cfg.infeasible_after_s, cfg.slide_margin_m)
+        self.memory = ObstacleMemory(cfg.obstacle_memory_s, cfg.collision.occupied_level)
+        self._memory_seq = 0
+        self._last_outcome: tuple[bool, bool] | None = None
         self._lock = threading.Lock()  # guards the inputs below
         self._out_lock = threading.Lock()  # serialises publishing
         self._gp: GlobalPath | None = None
@@ -159,7 +169,14 @@ class PlannerNode(Service):
         boat = None
         if odom is not None and now - odom.stamp <= self.cfg.stale_s:
             boat = np.array([odom.x, odom.y])
-        grid = Grid.from_message(grid_msg) if grid_msg is not None else None
+        grid = None
+        if grid_msg is not None:
+            grid = Grid.from_message(grid_msg)
+            if seq != self._memory_seq:
+                self.memory.update(grid, now)
+                self._memory_seq = seq
+            grid = self.memory.overlay(grid)
+            self.counters["remembered_cells"] = len(self.memory)
         res = self.session.step(
             now,
             boat,
@@ -171,11 +188,15 @@ class PlannerNode(Service):
         )
         if res.plan is not None:
             pl = res.plan
-            self.log.info(
+            outcome = (pl.feasible, pl.trivial)
+            level = logging.INFO if outcome != self._last_outcome or pl.feasible else logging.DEBUG
+            self._last_outcome = outcome
+            self.log.log(
+                level,
                 "planned (%s): %s%s in %.0f ms",
                 res.planned,
                 "global path" if pl.trivial else ("path" if pl.feasible else "no path"),
-                f", cost {pl.cost:.1f}" if pl.feasible and not pl.trivial else "",
+                f", cost {pl.cost:.1f}" if pl.feasible and not pl.trivial else f": {pl.reason}",
                 pl.planning_ms,
             )
             if not pl.trivial:

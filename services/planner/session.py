@@ -224,6 +224,7 @@ class PlannerSession:
         if plan.feasible:
             self.plan = plan
             self.infeasible_since = None
+            self.counters["no_path_ms"] = 0
             self._count("trivial" if plan.trivial else "searches")
             if plan.trivial:
                 solved(plan)
@@ -237,6 +238,8 @@ class PlannerSession:
                 and self._free(grid, self._window_ahead(self.current.points, boat), boat)
             )
             if not still_ok:
+                if self.infeasible_since is None:
+                    self.counters["no_path_ms"] = 0
                 self.plan = plan
                 self.current = None
                 if self.infeasible_since is None:
@@ -249,11 +252,11 @@ class PlannerSession:
     def _result(self, now: float, grid: Grid | None) -> StepResult:
         if self.infeasible_since is not None:
             waited = now - self.infeasible_since
+            self.counters["no_path_ms"] = int(round(1e3 * waited))
             if waited >= self.infeasible_after_s:
                 self.current = PathOut(np.zeros((0, 2)), False, math.inf)
-            return StepResult(
-                "degraded", f"no collision-free path for {waited:.1f} s: {self.infeasible_reason}"
-            )
+            # a stable message (the duration is the no_path_ms counter): logged once
+            return StepResult("degraded", f"no collision-free path: {self.infeasible_reason}")
         plan = self.plan
         if grid is None:
             return StepResult("degraded", "no map: following the global path unchecked")

@@ -82,10 +82,13 @@ def test_curved_path_obstacle_inside_the_bend() -> None:
     plan = planner().plan(g, path, path[0], first_solution_s=FIRST_S)
     assert plan.feasible and not plan.trivial
     assert_clear(g, plan.points)
-    # it went round the outside: the distance from the bend's centre exceeds the radius
-    r = np.hypot(plan.points[:, 0], plan.points[:, 1] - 25.0)
-    near = np.hypot(*(plan.points - inside).T) < 5.0
-    assert (r[near] > 25.0).all()
+    # it went round the outside: abreast of the obstacle the path is farther from the
+    # bend's centre than the global path (r = 25 m) by about the clearance
+    pts = densify(plan.points, 0.05)
+    r = np.hypot(pts[:, 0], pts[:, 1] - 25.0)
+    ang = np.arctan2(pts[:, 1] - 25.0, pts[:, 0])
+    abreast = np.abs(ang - math.atan2(inside[1] - 25.0, inside[0])) < 0.02
+    assert abreast.any() and (r[abreast] > 25.0 + 0.9).all()
 
 
 def rock_garden(narrow_open: bool) -> GridBuilder:
