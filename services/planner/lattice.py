@@ -19,9 +19,10 @@ joined to every raster node within a knight move (√5 · spacing). An edge exis
 straight (p, q) motion is free at ENU points at most ``check_step_m`` (0.25 m) apart — the
 count from :meth:`CurvilinearFrame.enu_length_bound`, as ``Search.motion_enu`` — evaluated
 for all edges of one direction at once. Its weight is :func:`~.lateral_bitstar.lateral_cost`
-(metres of weighted length), times 1 + ``unknown_cost`` · (fraction of points ~1 m apart,
-endpoints included, in unknown cells) when the field has unknown cells, as
-``Search.motion_cost``.
+(metres of weighted length), times 1 + ``unknown_cost`` · (fraction of the motion's check
+points in unknown cells) when the field has unknown cells, as ``Search.motion_cost`` (the
+count of points comes from the bound of a whole lattice direction, so it can exceed the
+planner's count for the same motion by a point or two).
 
 **Root.** Dijkstra runs from the boat. The root is (p_end, 0) when it is reached; otherwise
 the reached raster node with the largest p, then the smallest |q| (the rule of
@@ -48,9 +49,6 @@ from scipy.sparse.csgraph import dijkstra
 from services.planner.collision import ClearanceField, Grid
 from services.planner.curvilinear import CurvilinearFrame
 from services.planner.lateral_bitstar import LateralPlanner, Window, lateral_cost
-
-UNKNOWN_STEP_M = 1.0
-"""Spacing (m) of the unknown-fraction samples (``Search.unknown_step_m``)."""
 
 DIRECTIONS = ((1, 0), (0, 1), (1, 1), (1, -1), (1, 2), (2, 1), (1, -2), (2, -1))
 """One of each ± pair of the 16-neighbourhood (edges are undirected)."""
@@ -83,9 +81,7 @@ def _weights(
     free = fld.free(xy).all(axis=-1)
     w = np.asarray(lateral_cost(p1, q1, p2, q2, alpha), float)
     if unknown_cost > 0 and fld.any_unknown:
-        tu = _samples(bound, UNKNOWN_STEP_M, cap=16)
-        xu = frame.to_enu(p1[..., None] + tu * dp[..., None], q1[..., None] + tu * dq[..., None])
-        w = w * (1.0 + unknown_cost * fld.unknown(xu).mean(axis=-1))
+        w = w * (1.0 + unknown_cost * fld.unknown(xy).mean(axis=-1))
     return np.where(free, np.maximum(w, 1e-12), np.inf)
 
 
@@ -122,12 +118,9 @@ def _block_weights(
         lateral_cost(p_a[:, None], q_b[None, :], p_a[:, None] + dp, q_b[None, :] + dq, alpha)
     )
     if unknown_cost > 0 and fld.any_unknown:
-        tu = _samples(bound, UNKNOWN_STEP_M, cap=16)
-        if len(tu) == 2:  # a short motion: its two end nodes
-            unk = 0.5 * (unknown_ends[0].astype(float) + unknown_ends[1])
-        else:
-            unk = fld.unknown(enu(tu)).mean(axis=-1)
-        w = w * (1.0 + unknown_cost * unk)
+        ends = unknown_ends[0].astype(float) + unknown_ends[1]
+        inner_unk = fld.unknown(enu(inner)).sum(axis=-1) if inner.size else 0.0
+        w = w * (1.0 + unknown_cost * (ends + inner_unk) / (inner.size + 2))
     return np.where(free, np.maximum(w, 1e-12), np.inf)
 
 
