@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +28,18 @@ COMMANDS = {
     "status": "live table of health/*",
     "topic": "inspect the bus: list, echo, hz, pub, graph",
 }
+
+
+def parse_or_usage(
+    parser: argparse.ArgumentParser, argv: Sequence[str] | None, usage: str
+) -> argparse.Namespace | None:
+    """``parser.parse_args`` of ``argv`` (``sys.argv[1:]`` when None); None, with ``usage``
+    on stderr, when there are no arguments at all (the tool groups exit 2 then)."""
+    args_in = list(sys.argv[1:] if argv is None else argv)
+    if not args_in:
+        print(usage, file=sys.stderr)
+        return None
+    return parser.parse_args(args_in)
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:

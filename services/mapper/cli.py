@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from common.bus import add_bus_args, client_from_args
+from common.cli import parse_or_usage
 from common.gridfile import save_grid_npz
 from common.messages import GlobalPath, LocalPath, Message, OccupancyGrid, Odom
 
@@ -213,11 +214,9 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args_in = list(sys.argv[1:] if argv is None else argv)
-    if not args_in:
-        print(USAGE, file=sys.stderr)
+    args = parse_or_usage(_parser(), argv, USAGE)
+    if args is None:
         return 2
-    args = _parser().parse_args(args_in)
     from common.bus import BusError
 
     try:

@@ -39,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from common.cli import parse_or_usage
 from common.config import ConfigError, load
 from services.planner.collision import Grid
 from services.planner.files import PathFile, PlanFileError, load_grid_npz, load_path_json
@@ -249,11 +250,9 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args_in = list(sys.argv[1:] if argv is None else argv)
-    if not args_in:
-        print(USAGE, file=sys.stderr)
+    args = parse_or_usage(_parser(), argv, USAGE)
+    if args is None:
         return 2
-    args = _parser().parse_args(args_in)
     try:
         grid = load_grid_npz(args.grid)
         path = load_path_json(args.path)

@@ -16,6 +16,7 @@ import threading
 import numpy as np
 import pytest
 from support.helpers import wait_for
+from support.polyline import dist_and_progress
 
 from common import clock
 from common.messages import GlobalPath, LocalPath, Reply, SimTruth, VehicleCommand
@@ -23,18 +24,6 @@ from sim.stack import SimStack
 
 SPEED = 0.8
 SCALE = 2.0  # 4x works on an idle machine; 2x leaves headroom on a loaded one
-
-
-def _dist_and_progress(path: np.ndarray, p: np.ndarray) -> tuple[float, float]:
-    """Distance (m) from p to the polyline and arc length of the closest point."""
-    a, b = path[:-1], path[1:]
-    ab = b - a
-    L = np.hypot(ab[:, 0], ab[:, 1])
-    t = np.clip(((p - a) * ab).sum(1) / np.maximum(L * L, 1e-12), 0, 1)
-    q = a + t[:, None] * ab
-    d = np.hypot(*(q - p).T)
-    i = int(np.argmin(d))
-    return float(d[i]), float(np.concatenate([[0.0], np.cumsum(L)])[i] + t[i] * L[i])
 
 
 def straight(x, y, yaw, length=30.0) -> np.ndarray:
@@ -115,7 +104,7 @@ class Driver:
             got = self.truth[start:]
         errs = []
         for m in got:
-            d, prog = _dist_and_progress(path, np.array([m.x, m.y]))
+            d, prog = dist_and_progress(path, np.array([m.x, m.y]))
             # Tracking: after the first metre, before the last half metre (where the
             # boat brakes to stop and "cross-track" degenerates to distance to the end).
             if 1.0 < prog < length - 0.5:
