@@ -337,6 +337,7 @@ class Search:
 
 
 if ob is not None:
+    _Cost, _hypot = ob.Cost, math.hypot
 
     class _LateralObjective(ob.PathLengthOptimizationObjective):
         """PathLength (Euclidean heuristic, direct informed sampling) with the lateral
@@ -346,14 +347,21 @@ if ob is not None:
             super().__init__(si)
             self._search = weakref.proxy(search)  # no cycle through OMPL's C++ (it leaks)
             self._a3 = search.alpha / 3.0
+            self._unknown = search.unknown_cost > 0 and search.field.any_unknown
 
         def motionCost(self, a: object, b: object) -> object:  # noqa: N802 - OMPL's name
-            return ob.Cost(self._search.motion_cost(a[0], a[1], b[0], b[1]))  # type: ignore[index]
+            p1, q1, p2, q2 = a[0], a[1], b[0], b[1]  # type: ignore[index]
+            if self._unknown:
+                return ob.Cost(self._search.motion_cost(p1, q1, p2, q2))
+            # Search.motion_cost without unknown cells, inlined
+            w = 1.0 + self._a3 * (q1 * q1 + q1 * q2 + q2 * q2)
+            return ob.Cost(w * _hypot(p2 - p1, q2 - q1))
 
         def motionCostHeuristic(self, a: object, b: object) -> object:  # noqa: N802
             # Search.heuristic, inlined: BIT* asks for it ~30 000 times per search
-            q1, q2 = a[1], b[1]  # type: ignore[index]
-            return ob.Cost(math.hypot(b[0] - a[0], (q2 - q1) + self._a3 * (q2**3 - q1**3)))  # type: ignore[index]
+            q1 = a[1]  # type: ignore[index]
+            q2 = b[1]  # type: ignore[index]
+            return _Cost(_hypot(b[0] - a[0], q2 - q1 + self._a3 * (q2 * q2 * q2 - q1 * q1 * q1)))  # type: ignore[index]
 
     class _MotionValidator(ob.MotionValidator):
         """Checks (p, q) motions as ENU points ≤ ``check_step_m`` apart (vectorised)."""
