@@ -6,7 +6,7 @@ PY     := $(VENV)/bin/python
 TORCH_PIN ?= torch==2.13.0
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-stress bench lint venv clean
+.PHONY: demo test test-stress test-loop bench lint venv clean
 
 venv: $(STAMP)
 
@@ -26,6 +26,11 @@ test: $(STAMP)
 # The suite beside a CPU burner on every core: the verdict must not change.
 test-stress: $(STAMP)
 	$(PY) tests/stress.py -- $(PY) -m pytest -q
+
+# The closed sensing-planning-control loop (tests marked closed_loop; ~5 min, not yet
+# reliable enough for `make test`: docs/architecture.md, "Planner").
+test-loop: $(STAMP)
+	$(PY) -m pytest -q -m closed_loop
 
 bench: $(STAMP)
 	@for b in bench/*.py; do echo "== $$b" >&2; $(PY) $$b || exit 1; done
