@@ -79,22 +79,6 @@ class Grid:
     def from_message(cls, msg: OccupancyGrid) -> Grid:
         return cls(msg.origin_x, msg.origin_y, msg.resolution, np.asarray(msg.prob, np.uint8))
 
-    def cells(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(row, col) integer indices of ENU points (may lie outside the grid)."""
-        xy = np.asarray(xy, float)
-        col = np.floor((xy[..., 0] - self.origin_x) / self.resolution).astype(np.int64)
-        row = np.floor((xy[..., 1] - self.origin_y) / self.resolution).astype(np.int64)
-        return row, col
-
-    def values(self, xy: np.ndarray, outside: int = 128) -> np.ndarray:
-        """Cell values at ENU points; ``outside`` beyond the grid."""
-        row, col = self.cells(xy)
-        h, w = self.prob.shape
-        ok = (row >= 0) & (row < h) & (col >= 0) & (col < w)
-        out = np.full(row.shape, outside, dtype=np.uint8)
-        out[ok] = self.prob[row[ok], col[ok]]
-        return out
-
 
 class ClearanceField:
     """Free/unknown lookup for ENU points inside ``box`` = (xmin, ymin, xmax, ymax) metres."""

@@ -109,10 +109,6 @@ class PlannerParams:
     """The window starts this far (m) behind the boat's projection."""
     rewire_factor: float = 1.1
     """BIT*'s rewiring radius factor (OMPL's default)."""
-    k_nearest: bool = False
-    """BIT*'s k-nearest neighbourhood instead of its r-disc (OMPL's default: r-disc)."""
-    just_in_time_sampling: bool = False
-    """BIT*'s just-in-time sampling (samples drawn only where the search reaches)."""
     improve_s: float = 0.3
     """Wall time (s) spent improving after the first solution."""
     first_solution_s: float = 1.0
@@ -239,10 +235,6 @@ class Search:
         planner.setSamplesPerBatch(params.initial_samples)
         planner.setRewireFactor(params.rewire_factor)
         planner.setPruning(False)
-        if params.k_nearest:  # OMPL warns when told its default
-            planner.setUseKNearest(True)
-        if params.just_in_time_sampling:
-            planner.setJustInTimeSampling(True)
         planner.setStopOnSolnImprovement(True)
         planner.setup()
         self.space, self.si, self.pdef, self.planner = space, si, pdef, planner
@@ -271,12 +263,6 @@ class Search:
         count from the frame's bound on the ENU length)."""
         bound = self.frame.enu_length_bound(p2 - p1, q2 - q1, max(abs(q1), abs(q2)))
         return self.frame.motion(p1, q1, p2, q2, motion_samples(bound, self.step))
-
-    def heuristic(self, p1: float, q1: float, p2: float, q2: float) -> float:
-        """An admissible estimate of the cost of the best path between two states:
-        hypot(Δp, F(q2) − F(q1)) with F(q) = q + α q³ / 3 (module doc)."""
-        a3 = self.alpha / 3.0
-        return math.hypot(p2 - p1, (q2 - q1) + a3 * (q2 * q2 * q2 - q1 * q1 * q1))
 
     def motion_cost(self, p1: float, q1: float, p2: float, q2: float) -> float:
         """The lateral metric of the motion times the unknown-cell penalty."""
@@ -358,7 +344,7 @@ if ob is not None:
             return ob.Cost(w * _hypot(p2 - p1, q2 - q1))
 
         def motionCostHeuristic(self, a: object, b: object) -> object:  # noqa: N802
-            # Search.heuristic, inlined: BIT* asks for it ~30 000 times per search
+            # the module doc's h = hypot(Δp, F(q2) − F(q1)); BIT* asks ~30 000 times a search
             q1 = a[1]  # type: ignore[index]
             q2 = b[1]  # type: ignore[index]
             return _Cost(_hypot(b[0] - a[0], q2 - q1 + self._a3 * (q2 * q2 * q2 - q1 * q1 * q1)))  # type: ignore[index]

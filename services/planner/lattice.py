@@ -48,15 +48,16 @@ from scipy.sparse.csgraph import dijkstra
 
 from services.planner.collision import ClearanceField, Grid
 from services.planner.curvilinear import CurvilinearFrame
-from services.planner.lateral_bitstar import LateralPlanner, Window, lateral_cost
+from services.planner.lateral_bitstar import LateralPlanner, Window, lateral_cost, motion_samples
 
 DIRECTIONS = ((1, 0), (0, 1), (1, 1), (1, -1), (1, 2), (2, 1), (1, -2), (2, -1))
 """One of each ± pair of the 16-neighbourhood (edges are undirected)."""
 
 
-def _samples(bound_m: float, step_m: float, cap: int | None = None) -> np.ndarray:
-    n = max(2, math.ceil(bound_m / step_m) + 1)
-    return np.linspace(0.0, 1.0, n if cap is None else min(cap, n))
+def _samples(bound_m: float, step_m: float) -> np.ndarray:
+    """Fractions along a motion of ENU length ≤ ``bound_m`` at which it is checked (the
+    planner's count, :func:`~.lateral_bitstar.motion_samples`)."""
+    return np.linspace(0.0, 1.0, motion_samples(bound_m, step_m))
 
 
 def _weights(
