@@ -41,14 +41,19 @@ What it measures
 
 Output keys: ``first_solution_ms_p50``/``_p95``, ``replan_ms_p50`` (over non-trivial windows
 with a first solution), ``success_rate`` (found / solvable over non-trivial windows, solvable
-as decided by the Dijkstra), ``cost_ratio_p50``; counts: ``windows``, ``trivial``,
-``searched``, ``solvable``, ``found``, ``infeasible_agree`` (both say no path),
-``false_infeasible`` (Dijkstra solves it, the planner gave up or timed out; of them
+as decided by the Dijkstra, its path checked densely), ``cost_ratio_p50``; counts:
+``windows``, ``trivial``, ``searched``, ``solvable``, ``found``, ``infeasible_agree`` (both
+say no path), ``false_infeasible`` (Dijkstra solves it, the planner gave up or timed out; of them
 ``false_infeasible_timeout`` ran out of the 1 s first-solution budget, the rest were refused
 by the planner's connectivity raster — which can also be a lattice path through a corridor
 open only between the 0.25 m motion-check points), ``replan_success_rate`` (replans found /
 replans solvable, a replan that found a path counted solvable without a Dijkstra),
 ``found_unsolvable`` (the planner found a path the 0.25 m lattice cannot resolve),
+``reference_clipped`` (windows whose Dijkstra path, checked every 0.05 m against the exact
+occupied squares, comes nearer one than the clearance between its motions' 0.25 m check
+points: counted unsolvable, the reference has not shown them solvable), ``found_clipped``
+(planner paths failing the same check) and ``found_clearance_min_m`` (the smallest exact
+clearance of any planner path),
 ``planning_errors``; the time budgets in ``budgets``; per-kind counts; ``wall_s``. Results
 depend on the machine's load: BIT* runs against wall-clock budgets.
 """
@@ -65,6 +70,7 @@ from collections import Counter
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -86,6 +92,7 @@ OMPL_SEED = 4242
 COST_WINDOWS = 30
 COST_TOTAL_S = 1.0
 REPLAN_ADVANCE_M = 2.0
+DENSE_M = 0.05
 KINDS = ("rocks", "shore", "gap", "mixed")
 
 _yy, _xx = np.mgrid[0:SIZE, 0:SIZE]
@@ -176,6 +183,34 @@ def make_window(rng: np.random.Generator, kind: str) -> tuple[Grid, np.ndarray, 
     return Grid(0.0, 0.0, RES, prob), path, boat
 
 
+def clearance_along(grid: Grid, frame: CurvilinearFrame, pq: np.ndarray, reach: float) -> float:
+    """The smallest exact distance (m) from the (p, q) polyline ``pq`` (straight (p, q)
+    motions, sampled ≤ ``DENSE_M`` apart in ENU) to an occupied cell's square — geometry,
+    not the planner's distance transform; ``reach`` when no square is nearer."""
+    parts = []
+    for (p1, q1), (p2, q2) in zip(pq[:-1], pq[1:], strict=True):
+        bound = frame.enu_length_bound(p2 - p1, q2 - q1, max(abs(q1), abs(q2)))
+        t = np.linspace(0.0, 1.0, max(2, int(np.ceil(bound / DENSE_M)) + 1))
+        parts.append(frame.to_enu(p1 + t * (p2 - p1), q1 + t * (q2 - q1)))
+    rows, cols = np.nonzero(grid.prob >= CollisionParams().occupied_level)
+    if not parts or rows.size == 0:
+        return reach
+    xy = np.vstack(parts)
+    half = 0.5 * grid.resolution
+    centres = np.column_stack(
+        [
+            grid.origin_x + (cols + 0.5) * grid.resolution,
+            grid.origin_y + (rows + 0.5) * grid.resolution,
+        ]
+    )
+    best = reach
+    for k, near in enumerate(cKDTree(centres).query_ball_point(xy, reach + half * np.sqrt(2))):
+        if near:
+            d = np.maximum(np.abs(centres[near] - xy[k]) - half, 0.0)
+            best = min(best, float(np.hypot(d[:, 0], d[:, 1]).min()))
+    return best
+
+
 def pct(xs: list[float], q: float) -> float | None:
     return round(float(np.percentile(xs, q)), 2) if xs else None
 
@@ -195,6 +230,7 @@ def run() -> dict:
     reasons: Counter[str] = Counter()
     replan_found = replan_solvable = 0
     false_windows: list[int] = []
+    clear_min = clearance
     for k in range(N_WINDOWS):
         kind = KINDS[k % len(KINDS)]
         kinds[kind] += 1
@@ -203,6 +239,12 @@ def run() -> dict:
         t0 = time.perf_counter()
         solvable, ref_cost, ref_pq = lattice_plan(planner, grid, frame, boat)
         dij_ms.append((time.perf_counter() - t0) * 1e3)
+        if solvable and clearance_along(grid, frame, ref_pq, clearance) < clearance - 1e-6:
+            # the lattice's path threads its motions' 0.25 m check points but comes nearer
+            # an occupied square than the clearance between them: not shown solvable
+            solvable = False
+            n["reference_clipped"] += 1
+            log.info("window %d (%s): the Dijkstra's path fails the dense check", k, kind)
         try:
             t0 = time.perf_counter()
             plan = planner.plan(grid, frame, boat, improve_s=0.0)
@@ -219,6 +261,9 @@ def run() -> dict:
         if plan.feasible:
             n["found"] += 1
             first_ms.append(plan.first_solution_ms)
+            gap = clearance_along(grid, frame, plan.search.solution_pq(), clearance)
+            clear_min = min(clear_min, gap)
+            n["found_clipped"] += gap < clearance - 1e-6
             n["found_unsolvable"] += not solvable
             n["found_solvable"] += solvable
         else:
@@ -300,6 +345,9 @@ def run() -> dict:
         "false_infeasible_timeout": n["false_infeasible_timeout"],
         "false_infeasible_windows": false_windows,
         "found_unsolvable": n["found_unsolvable"],
+        "found_clipped": n["found_clipped"],
+        "found_clearance_min_m": round(clear_min, 4),
+        "reference_clipped": n["reference_clipped"],
         "planning_errors": n["planning_errors"],
         "infeasible_reasons": dict(reasons),
         "timing_excludes_trivial": True,

@@ -20,6 +20,17 @@ when that distance minus one fine-cell diagonal (the point's offset in its cell 
 occupied cell's half-diagonal) is at least the clearance — so a free point is never closer
 than the clearance to an occupied square, and at most 0.18 m is given away. Motions are
 checked as ENU points at most ``check_step_m`` (0.25 m) apart.
+
+**Disc cover.** Most motions a search tries are far from every obstacle, and sampling them
+point by point costs tens of microseconds of numpy each. :meth:`ClearanceField.radii` gives
+each fine cell a *free radius*: every point within it of any point of the cell is free by the
+test above (the distance transform is 1-Lipschitz in the cell centre, so the radius is the
+centre's distance minus the clearance minus two fine-cell diagonals, and no larger than the
+distance to the field's edge), and likewise an *unknown radius* (no unknown cell within it).
+A curve of length at most L from a to b lies in the union of the discs of radii r_a about a
+and r_b about b when r_a + r_b ≥ L (a point at arc length s from a is within s of a and
+within L − s of b), so such a motion is free and crosses no unknown cell without sampling it.
+The test is conservative: when it fails, the motion is sampled as before.
 """
 
 from __future__ import annotations
@@ -121,6 +132,23 @@ class ClearanceField:
         self.free_mask = dist - self.res * math.sqrt(2.0) >= self.clearance
         self.shape = occ_f.shape
         self.any_unknown = bool(self.unknown_mask.any())
+        diag = self.res * math.sqrt(2.0)
+        rows = np.arange(self.shape[0], dtype=float) + 0.5
+        cols = np.arange(self.shape[1], dtype=float) + 0.5
+        to_edge = (
+            np.minimum(
+                np.minimum(rows, self.shape[0] - rows)[:, None],
+                np.minimum(cols, self.shape[1] - cols)[None, :],
+            )
+            * self.res
+            - 0.5 * diag
+        )
+        self._free_r = np.minimum(dist - 2.0 * diag - self.clearance, to_edge)
+        if self.any_unknown:
+            unk_r = distance_transform_edt(~self.unknown_mask) * self.res - diag - 1e-9
+        else:
+            unk_r = np.full(self.shape, np.inf)
+        self._unknown_r = np.minimum(unk_r, to_edge)
         self._relax: tuple[float, float, float] | None = None
         # per fine cell: 0 blocked (occupied), 1 inside the clearance, 2 free; +4 unknown
         self._code = (
@@ -145,6 +173,28 @@ class ClearanceField:
             rx, ry, r = self._relax
             return (x - rx) ** 2 + (y - ry) ** 2 <= r * r
         return False
+
+    def radii(self, x: float, y: float) -> tuple[float, float]:
+        """(free radius, unknown radius) in metres at the ENU point (x, y) (module doc,
+        "Disc cover"; -inf outside the field), in plain Python for OMPL's callbacks."""
+        col = int((x - self.x0) // self.res)
+        row = int((y - self.y0) // self.res)
+        if not (0 <= row < self.shape[0] and 0 <= col < self.shape[1]):
+            return -math.inf, -math.inf
+        return float(self._free_r[row, col]), float(self._unknown_r[row, col])
+
+    def free_radius(self, xy: np.ndarray) -> np.ndarray:
+        """The free radius (m) at ENU points ``xy`` (…×2; module doc, "Disc cover"): how
+        far each point is from losing its clearance; -inf outside the field."""
+        row, col, inside = self._index(np.asarray(xy, float))
+        return np.where(inside, self._free_r[row, col], -np.inf)
+
+    def covers(self, a: tuple[float, float], b: tuple[float, float], length_m: float) -> bool:
+        """True when every curve of length ≤ ``length_m`` from ``a`` to ``b`` (ENU m) is
+        free and crosses no unknown cell, by the disc cover (module doc); False: unknown."""
+        fa, ua = self.radii(*a)
+        fb, ub = self.radii(*b)
+        return fa + fb >= length_m and ua + ub >= length_m
 
     def check(self, xy: np.ndarray) -> tuple[bool, float]:
         """(all of ``xy`` (n×2) free, fraction of ``xy`` in unknown cells), with as few

@@ -32,6 +32,10 @@ informed set of this metric (Euclidean ≤ h ≤ cost), so informed sampling sta
 α defaults to 0.05 per m²: VT&R's 0.5 is for a ±2.5 m corridor; at the 30 m window's
 edge α = 0.05 weighs travel 12×, at 2 m off the path 1.2×.
 
+**Speed.** Each candidate edge costs OMPL a Python call; the motion check samples the ENU
+curve only when the clearance field's disc cover (``collision``'s module doc) cannot clear it
+from the free radii at its two ends (about 85 % of the edges a search tries are cleared so).
+
 **Window and direction.** The search space is the box p ∈ [p_boat − 2 m, p_end],
 q ∈ [−W/2, W/2] (W = 30 m, 60 m when attempting a stochastic edge), p_end = p_boat + 40 m
 or the path's end. BIT* grows its tree from the goal (p_end, 0) and searches for the boat,
@@ -39,12 +43,15 @@ so the tree's root does not move with the boat (the paper's reason); the solutio
 reversed and mapped to ENU.
 
 **Differences from the paper's implementation** (OMPL 2.0.1's Python bindings, tested):
-- *No pre-seeded samples.* The bindings expose no hook into BIT*'s sampler: the state
-  spaces have no trampoline for ``allocDefaultStateSampler``, and neither
+- *No pre-seeded samples; guided thinning instead.* The bindings expose no hook into BIT*'s
+  sampler: the state spaces have no trampoline for ``allocDefaultStateSampler``, and neither
   ``setStateSamplerAllocator`` nor ``InformedSampler`` / ``allocInformedStateSampler`` are
-  bound. The q = 0 seeds every 0.5 m are therefore not given to BIT*. Their purpose — use
-  the global path wherever it is free — is served by publishing the global path itself
-  when no obstacle touches it in the window (no search), and by the lateral weight.
+  bound. The q = 0 seeds every 0.5 m are therefore not given to BIT*; the global path is
+  published as is when no obstacle touches it in the window (no search). Their purpose — a
+  fast first solution — is served by :mod:`.guide`: when uniform batches have found nothing
+  after ``guide.after_s`` (0.1 s), the state validity checker also thins BIT*'s candidates
+  (rejection sampling) so that its next batches concentrate in tubes along the narrow
+  stretches of a coarse route through the window's free raster, until the first solution.
 - *The tree is not kept across boat motion.* BITstar ignores a changed goal (a new goal
   state on the same problem, a new problem definition, or a goal region reporting more
   samples are all ignored without ``clear()``), so each replan is a new search on the same
@@ -72,9 +79,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
+from services.planner import raster
 from services.planner.collision import ClearanceField, CollisionParams, Grid
 from services.planner.curvilinear import CurvilinearFrame
+from services.planner.guide import GuideParams, SamplingGuide
 
 try:  # OMPL is the [atom] extra's; the import error is raised when a planner is built
     import ompl.util as ou
@@ -119,6 +130,9 @@ class PlannerParams:
     """Largest ENU spacing of the published local path's points (m)."""
     seed: int = 0
     """OMPL's random seed (0: from the clock); set once per process."""
+    guide: GuideParams = field(default_factory=GuideParams)
+    """Guided sampling for a first solution that is slow to come (:mod:`.guide`;
+    ``[planner.guide]`` in TOML)."""
 
     def __post_init__(self) -> None:
         if self.lateral_weight < 0:
@@ -183,6 +197,7 @@ class Plan:
 
 
 _SEEDED = False
+_CLEAR = (True, 0.0)
 
 
 def _seed_ompl(seed: int) -> None:
@@ -208,6 +223,8 @@ class Search:
         _seed_ompl(params.seed)
         self.frame, self.field, self.window, self.params = frame, field_, window, params
         self.alpha, self.unknown_cost = params.lateral_weight, unknown_cost
+        self.guide: SamplingGuide | None = None
+        self._ends = {tuple(map(float, window.root)), tuple(map(float, window.boat))}
         self._cache: dict[tuple[float, float, float, float], tuple[bool, float]] = {}
         self.step = field_.params.check_step_m
         self.checks = 0
@@ -243,26 +260,30 @@ class Search:
 
     # -- callbacks (from OMPL's C++) ----------------------------------------------------
     def _state_valid(self, s: object) -> bool:
-        return self.field.free_point(*self.frame.point(s[0], s[1]))  # type: ignore[index]
+        p, q = s[0], s[1]  # type: ignore[index]
+        if not self.field.free_point(*self.frame.point(p, q)):
+            return False
+        # the root and the boat are never thinned (BIT* refuses an invalid start or goal)
+        return self.guide is None or (p, q) in self._ends or self.guide.keep(p, q)
 
     def edge(self, p1: float, q1: float, p2: float, q2: float) -> tuple[bool, float]:
-        """(free, fraction of its points in unknown cells) of the straight (p, q) motion,
-        from its ENU points at most ``check_step_m`` apart (cached per motion)."""
+        """(free, fraction of its points in unknown cells) of the straight (p, q) motion:
+        clear at once when the field's disc cover holds, else from its ENU points at most
+        ``check_step_m`` apart (cached per motion)."""
         key = (p1, q1, p2, q2) if (p1, q1) <= (p2, q2) else (p2, q2, p1, q1)
         hit = self._cache.get(key)
         if hit is None:
-            self.checks += 1
-            hit = self.field.check(self.motion_enu(p1, q1, p2, q2))
+            bound = self.frame.enu_length_bound(p2 - p1, q2 - q1, max(abs(q1), abs(q2)))
+            if self.field.covers(self.frame.point(p1, q1), self.frame.point(p2, q2), bound):
+                hit = _CLEAR
+            else:
+                self.checks += 1
+                pts = self.frame.motion(p1, q1, p2, q2, motion_samples(bound, self.step))
+                hit = self.field.check(pts)
             if len(self._cache) > 200_000:
                 self._cache.clear()
             self._cache[key] = hit
         return hit
-
-    def motion_enu(self, p1: float, q1: float, p2: float, q2: float) -> np.ndarray:
-        """ENU points of the straight (p, q) motion, at most ``check_step_m`` apart (the
-        count from the frame's bound on the ENU length)."""
-        bound = self.frame.enu_length_bound(p2 - p1, q2 - q1, max(abs(q1), abs(q2)))
-        return self.frame.motion(p1, q1, p2, q2, motion_samples(bound, self.step))
 
     def motion_cost(self, p1: float, q1: float, p2: float, q2: float) -> float:
         """The lateral metric of the motion times the unknown-cell penalty."""
@@ -273,6 +294,12 @@ class Search:
         return base * (1.0 + self.unknown_cost * self.edge(p1, q1, p2, q2)[1])
 
     # -- search -------------------------------------------------------------------------
+    def start_guide(self, guide: SamplingGuide) -> None:
+        """Thin BIT*'s next batches towards ``guide``'s tubes until the first solution
+        (:mod:`.guide`); more candidates per batch keep about ``initial_samples``."""
+        self.guide = guide
+        self.planner.setSamplesPerBatch(guide.candidates)
+
     def improve(self, budget_s: float) -> bool:
         """Search up to ``budget_s`` wall seconds or until the solution improves; True
         when it did."""
@@ -285,6 +312,8 @@ class Search:
         if cost < self.best_cost - 1e-9:
             if not math.isfinite(self.best_cost):
                 self.planner.setSamplesPerBatch(self.params.batch_samples)
+                if self.guide is not None:
+                    self.guide.active = False  # BIT*'s informed sampling from here on
             self.best_cost = cost
             return True
         return False
@@ -424,16 +453,36 @@ class LateralPlanner:
         return fld
 
     def connectivity(
-        self, frame: CurvilinearFrame, fld: ClearanceField, w: Window
+        self, frame: CurvilinearFrame, fld: ClearanceField, w: Window, knight: bool = False
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
         """Free-cell labels of the (p, q) raster of ``w``: (labels, ps, qs, boat label;
-        0 when the boat's own cell is not free)."""
+        0 when the boat's own cell is not free). 8-connected; with ``knight`` also joined by
+        knight moves whose midpoint is free — the lattice's moves: the raster's free test
+        is conservative by up to a fine-cell diagonal, and a gap can be open to a knight
+        move between two free cells while the cells in between are not."""
         step = self.params.lattice_m
         ps = np.arange(w.p_min, w.p_max + 1e-9, step)
         qs = np.arange(w.q_min, w.q_max + 1e-9, step)
         pp, qq = np.meshgrid(ps, qs, indexing="ij")
         free = fld.free(frame.to_enu(pp, qq))
-        labels, _ = ndimage.label(free, structure=np.ones((3, 3), dtype=bool))
+        if not knight:
+            labels, _ = ndimage.label(free, structure=np.ones((3, 3), dtype=bool))
+        else:
+            rows, cols = zip(*(raster.pairs(free, di, dj) for di, dj in raster.KING), strict=True)
+            rows, cols = list(rows), list(cols)
+            for di, dj in raster.KNIGHT:
+                a, b = raster.pairs(free, di, dj)
+                ia, ja = np.divmod(a, len(qs))
+                mid = fld.free(frame.to_enu(ps[ia] + 0.5 * di * step, qs[ja] + 0.5 * dj * step))
+                rows.append(a[mid])
+                cols.append(b[mid])
+            n = free.size
+            graph = coo_matrix(
+                (np.ones(sum(map(len, rows))), (np.concatenate(rows), np.concatenate(cols))),
+                shape=(n, n),
+            )
+            _, comp = connected_components(graph, directed=False)
+            labels = np.where(free.ravel(), comp + 1, 0).reshape(free.shape)
         ib = int(np.clip(np.rint((w.boat[0] - w.p_min) / step), 0, len(ps) - 1))
         jb = int(np.clip(np.rint((w.boat[1] - w.q_min) / step), 0, len(qs) - 1))
         boat_label = int(labels[ib, jb])
@@ -442,6 +491,35 @@ class LateralPlanner:
             cand = near[near > 0]
             boat_label = int(np.bincount(cand).argmax()) if cand.size else 0
         return labels, ps, qs, boat_label
+
+    def _guide(
+        self,
+        frame: CurvilinearFrame,
+        fld: ClearanceField,
+        reach: np.ndarray,
+        ps: np.ndarray,
+        qs: np.ndarray,
+        w: Window,
+    ) -> SamplingGuide | None:
+        """The sampling guide from the boat's to the root's raster cell (:mod:`.guide`)."""
+        cells = np.argwhere(reach)
+
+        def nearest(p: float, q: float) -> tuple[int, int]:
+            i, j = cells[np.argmin(np.hypot(ps[cells[:, 0]] - p, qs[cells[:, 1]] - q))]
+            return int(i), int(j)
+
+        P = self.params
+        return SamplingGuide.build(
+            reach,
+            ps,
+            qs,
+            lambda p, q: fld.free_radius(frame.to_enu(p, q)),
+            (nearest(*w.boat), nearest(*w.root)),
+            P.lateral_weight,
+            P.guide,
+            P.initial_samples,
+            P.seed,
+        )
 
     def plan(
         self,
@@ -482,12 +560,16 @@ class LateralPlanner:
             return done(Plan(True, rest, frame.length - w.boat[0], trivial=True))
         if not fld.free(np.asarray(boat_xy, float)[None])[0]:
             return done(Plan(False, np.zeros((0, 2)), math.inf, reason="boat in an obstacle"))
-        labels, ps, qs, lb = self.connectivity(frame, fld, w)
+        min_end = w.p_end - max(self.params.window_length_m / 4, 2)
+        for knight in (False, True):  # the knight moves only when the 8 neighbours fail
+            labels, ps, qs, lb = self.connectivity(frame, fld, w, knight)
+            reach = labels == lb
+            end_i = np.nonzero(reach.any(axis=1))[0] if lb else np.zeros(0, dtype=int)
+            if end_i.size and ps[end_i.max()] >= min_end:
+                break
         if lb == 0:
             return done(Plan(False, np.zeros((0, 2)), math.inf, reason="boat boxed in"))
-        reach = labels == lb
-        end_i = np.nonzero(reach.any(axis=1))[0]
-        if end_i.size == 0 or ps[end_i.max()] < w.p_end - max(self.params.window_length_m / 4, 2):
+        if end_i.size == 0 or ps[end_i.max()] < min_end:
             return done(
                 Plan(False, np.zeros((0, 2)), math.inf, reason="no free way through the window")
             )
@@ -509,8 +591,15 @@ class LateralPlanner:
         plan = Plan(False, np.zeros((0, 2)), math.inf, reason="no solution yet", search=search)
         first_s = self.params.first_solution_s if first_solution_s is None else first_solution_s
         deadline = t0 + first_s
-        while time.perf_counter() < deadline:
-            if search.improve(deadline - time.perf_counter()):
+        G = self.params.guide
+        guide_at = t0 + G.after_s if G.enabled else math.inf
+        while (now := time.perf_counter()) < deadline:
+            if search.guide is None and now >= guide_at:
+                guide = self._guide(frame, fld, reach, ps, qs, w)
+                if guide is not None:
+                    search.start_guide(guide)
+                guide_at = math.inf
+            if search.improve(min(deadline, guide_at) - now):
                 break
         if not math.isfinite(search.best_cost):
             plan.reason = f"no path found in {first_s:g} s of search"

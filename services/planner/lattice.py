@@ -17,7 +17,7 @@ boat exactly as :meth:`LateralPlanner.plan` does). Raster edges join each node t
 neighbours (±1/±2 steps: the 8 neighbours and the 8 knight moves); the two exact nodes are
 joined to every raster node within a knight move (√5 · spacing). An edge exists when its
 straight (p, q) motion is free at ENU points at most ``check_step_m`` (0.25 m) apart — the
-count from :meth:`CurvilinearFrame.enu_length_bound`, as ``Search.motion_enu`` — evaluated
+count from :meth:`CurvilinearFrame.enu_length_bound`, as ``Search.edge`` — evaluated
 for all edges of one direction at once. Its weight is :func:`~.lateral_bitstar.lateral_cost`
 (metres of weighted length), times 1 + ``unknown_cost`` · (fraction of the motion's check
 points in unknown cells) when the field has unknown cells, as ``Search.motion_cost`` (the
@@ -46,11 +46,12 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from services.planner import raster
 from services.planner.collision import ClearanceField, Grid
 from services.planner.curvilinear import CurvilinearFrame
 from services.planner.lateral_bitstar import LateralPlanner, Window, lateral_cost, motion_samples
 
-DIRECTIONS = ((1, 0), (0, 1), (1, 1), (1, -1), (1, 2), (2, 1), (1, -2), (2, -1))
+DIRECTIONS = (*raster.KING, *raster.KNIGHT)
 """One of each ± pair of the 16-neighbourhood (edges are undirected)."""
 
 
@@ -153,12 +154,10 @@ def lattice_solve(
     boat, end = n_p * n_q, n_p * n_q + 1
     rows, cols, vals = [], [], []
     for di, dj in DIRECTIONS:
-        i0, i1 = max(0, -di), n_p - max(0, di)
-        j0, j1 = max(0, -dj), n_q - max(0, dj)
+        a, b = raster.blocks((n_p, n_q), di, dj)
+        (i0, i1), (j0, j1) = (a[0].start, a[0].stop), (a[1].start, a[1].stop)
         if i1 <= i0 or j1 <= j0:
             continue
-        a = (slice(i0, i1), slice(j0, j1))
-        b = (slice(i0 + di, i1 + di), slice(j0 + dj, j1 + dj))
         both = node_free[a] & node_free[b]
         if not both.any():
             continue

@@ -1,0 +1,72 @@
+"""The collision model's disc cover (services/planner/collision.py): a motion it clears is
+free and crosses no unknown cell at every dense point, checked against the grid's geometry."""
+
+from __future__ import annotations
+
+import numpy as np
+from support.planner_grids import GridBuilder, distance_to_occupied
+
+from services.planner.collision import ClearanceField, CollisionParams
+from services.planner.curvilinear import CurvilinearFrame
+
+CLEARANCE = 0.99
+
+
+def field(gb: GridBuilder) -> ClearanceField:
+    return ClearanceField(gb.grid(), CLEARANCE, CollisionParams(), (-15.0, -30.0, 55.0, 30.0))
+
+
+def obstacles() -> GridBuilder:
+    gb = GridBuilder()
+    for x, y, r in ((10, 2, 1.5), (20, -4, 2.5), (30, 6, 1.0), (40, 0, 3.0)):
+        gb.disc(x, y, r)
+    return gb.box(24.0, 10.0, 30.0, 14.0, value=128)  # unknown water
+
+
+def test_free_radius_is_a_radius_of_free_points_and_shrinks_near_obstacles() -> None:
+    gb = obstacles()
+    fld = field(gb)
+    rng = np.random.default_rng(3)
+    centres = rng.uniform((-5, -20), (50, 20), (400, 2))
+    r = fld.free_radius(centres)
+    assert (r < 0).any() and (r > 2).any()
+    for c, rad in zip(centres, r, strict=True):
+        if rad <= 0:
+            continue
+        ang = rng.uniform(0, 2 * np.pi, 40)
+        rr = rad * np.sqrt(rng.uniform(0, 1, 40))
+        pts = c + np.column_stack([rr * np.cos(ang), rr * np.sin(ang)])
+        assert fld.free(pts).all()
+        assert distance_to_occupied(gb.grid(), pts).min() >= CLEARANCE - 1e-9
+    # outside the field's box: nothing is free
+    assert np.isneginf(fld.free_radius(np.array([[500.0, 0.0]])))[0]
+
+
+def test_a_covered_motion_is_free_and_known_at_every_dense_point() -> None:
+    gb = obstacles()
+    fld = field(gb)
+    frame = CurvilinearFrame(
+        np.column_stack([np.linspace(0, 50, 26), 3 * np.sin(np.linspace(0, 3, 26))])
+    )
+    rng = np.random.default_rng(7)
+    covered = uncovered = 0
+    for _ in range(3000):
+        p1, p2 = rng.uniform(0, 48, 2)
+        q1, q2 = rng.uniform(-15, 15, 2)
+        bound = frame.enu_length_bound(p2 - p1, q2 - q1, max(abs(q1), abs(q2)))
+        if not fld.covers(frame.point(p1, q1), frame.point(p2, q2), bound):
+            uncovered += 1
+            continue
+        covered += 1
+        t = np.linspace(0, 1, max(2, int(np.ceil(bound / 0.02)) + 1))
+        xy = frame.to_enu(p1 + t * (p2 - p1), q1 + t * (q2 - q1))
+        assert fld.free(xy).all() and not fld.unknown(xy).any()
+        assert distance_to_occupied(gb.grid(), xy).min() >= CLEARANCE - 1e-9
+    assert covered > 100 and uncovered > 100  # both outcomes exercised
+
+
+def test_unknown_radius_keeps_covered_motions_out_of_unknown_cells() -> None:
+    fld = field(GridBuilder().box(10.0, -2.0, 12.0, 2.0, value=128))
+    # a motion across the unknown patch is never covered, one beside it can be
+    assert not fld.covers((5.0, 0.0), (17.0, 0.0), 12.0)
+    assert fld.covers((5.0, 10.0), (17.0, 10.0), 12.0)
