@@ -2,15 +2,21 @@
 free raster, and the acceptance rule that concentrates BIT*'s first batches around it and
 around the global path.
 
+Source: Huang, Dugmag, Barfoot, Shkurti, "Stochastic Planning for ASV Navigation Using
+Satellite Images" (ICRA 2023), Sec. "Local Path Tracking and Control" (the seeded first
+batch this replaces); Hsu, Jiang, Reif, Sun, "The bridge test for sampling narrow passages
+with probabilistic roadmap planners" (ICRA 2003) — sampling biased towards narrow passages;
+Gammell, Srinivasa, Barfoot, "Batch Informed Trees (BIT*)" (ICRA 2015) as OMPL implements it
+(its radius from the kept samples, ``ImplicitGraph::updateNearestTerms``).
+
 Why. Lateral BIT* pre-seeds samples along the global path (q = 0, every 0.5 m) before the
 random ones (Huang et al., ICRA 2023, Sec. "Local Path Tracking and Control"; Sehn et al.
 2023, Sec. III) so that its first solution comes fast. OMPL 2.0.1's Python bindings give no
 hook into BIT*'s sampler (``lateral_bitstar``'s module doc), and uniform samples thread a
 narrow gap — a 2.5 m opening leaves a corridor a few decimetres wide once the clearance is
 taken off both sides — only after many batches. Biased sampling for narrow passages is the
-usual remedy (Hsu et al., "The bridge test for sampling narrow passages", ICRA 2003; Gammell
-et al.'s BIT* keeps its guarantees for any sampling of the first batches as long as later
-ones cover the informed set).
+usual remedy (Hsu et al.); BIT* keeps its guarantees for any sampling of the first batches
+as long as later ones cover the informed set.
 
 How. The search starts as the paper's: uniform batches. Only when it has no solution after
 ``after_s`` does the guide start (``lateral_bitstar.LateralPlanner.plan``). The coarse route
