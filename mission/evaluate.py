@@ -213,7 +213,8 @@ def open_ids(world: World) -> frozenset[int]:
     return frozenset(i for i, is_open in enumerate(world) if is_open)
 
 
-def _known_open(info: str) -> frozenset[int]:
+def known_open(info: str) -> frozenset[int]:
+    """The stochastic edge ids an info string (one of A/T/U per edge) marks traversable."""
     return frozenset(i for i, c in enumerate(info) if c == "T")
 
 
@@ -242,7 +243,7 @@ def _dijkstra(
     return dist, prev
 
 
-def _shortest(
+def shortest_open(
     graph: MissionGraph, stochastic_open: frozenset[int], src: int, dst: int
 ) -> tuple[float, list[int]]:
     """Length (metres) and node path ``src .. dst`` of a shortest path; ``inf, []`` if none."""
@@ -291,7 +292,7 @@ class _Run:
 
     def travel(self, dst: int, stated: float | None = None) -> str | None:
         """Go to ``dst`` over the known-open graph; checks ``stated`` cost if given."""
-        cost, nodes = _shortest(self.graph, _known_open(self.info_str()), self.at, dst)
+        cost, nodes = shortest_open(self.graph, known_open(self.info_str()), self.at, dst)
         if math.isinf(cost):
             return f"node {dst} is not reachable from {self.at} over known-open edges"
         if stated is not None:

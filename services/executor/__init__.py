@@ -1,0 +1,1 @@
+"""The policy executor: walks a PCCTP policy, decides stochastic edges by timer, samples."""
