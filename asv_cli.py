@@ -11,6 +11,7 @@ offers; the one module above every package (``common/`` imports nothing above it
     asv controller ...                     thrust-model calibration      (offline.controller.cli)
     asv map ...                            occupancy grid: PNG and .npz  (services.mapper.cli)
     asv planner ...                        one offline local plan        (services.planner.cli)
+    asv executor report STATE_DIR          the mission report            (services.executor.cli)
     asv demo                               the main job (see README)
 
 Bus flags (``--vehicle``, ``--connect``, ``--wait``) default to ``$ASV_VEHICLE`` and
@@ -44,6 +45,7 @@ GROUPS = {
     "controller": ("offline.controller.cli", "thrust-model calibration against a boat or the sim"),
     "map": ("services.mapper.cli", "occupancy grid: snapshot to PNG and .npz"),
     "planner": ("services.planner.cli", "local planner: one offline plan"),
+    "executor": ("services.executor.cli", "policy executor: the mission report of a state dir"),
 }
 
 

@@ -39,6 +39,7 @@ __all__ = [
     "ControlCmd",
     "DecodeError",
     "DepthImage",
+    "ExecutorCommand",
     "ExecutorEvent",
     "ExecutorState",
     "Finite",
@@ -305,6 +306,27 @@ class ExecutorEvent(Message):
 
 
 @dataclass(kw_only=True)
+class ExecutorCommand(Message):
+    """An operator command to the executor (queryable; answered with :class:`Reply`).
+
+    op: "load" | "start" | "pause" | "resume" | "abort" | "skip" | "force". path: the policy
+    file, set iff op == "load". target_id: graph node id of the target, set iff op ==
+    "skip". outcome: "T" or "U" for the current attempt, set iff op == "force".
+    """
+
+    TOPIC = "executor/command"
+    PRESENT_WHEN = {
+        "path": ("op", "load"),
+        "target_id": ("op", "skip"),
+        "outcome": ("op", "force"),
+    }
+    op: Literal["load", "start", "pause", "resume", "abort", "skip", "force"]
+    path: str | None = None
+    target_id: int | None = num(ge=0, default=None)
+    outcome: Literal["T", "U"] | None = None
+
+
+@dataclass(kw_only=True)
 class LocalPath(Message):
     """The planner's path: points n×2 ENU metres; cost metres, +inf when infeasible."""
 
@@ -379,6 +401,7 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
     GlobalPath,
     ExecutorState,
     ExecutorEvent,
+    ExecutorCommand,
     LocalPath,
     ReplanRequest,
     Health,

@@ -36,6 +36,7 @@ ALGORITHMS = [
     "services/executor/paths.py",
     "services/executor/walker.py",
     "services/executor/completion.py",
+    "services/executor/replan.py",
     "services/controller/mpc.py",
     "services/controller/reference.py",
     "services/controller/thrust_model.py",

@@ -24,6 +24,7 @@ from common.messages import (
     ControlCmd,
     DecodeError,
     DepthImage,
+    ExecutorCommand,
     ExecutorEvent,
     ExecutorState,
     GlobalPath,
@@ -160,6 +161,7 @@ SAMPLES: dict[type[Message], Callable[[], Message]] = {
         stamp=STAMP, x=1.0, y=2.0, yaw=-3.0, v=0.7, collisions=1, in_contact=False
     ),
     Reply: lambda: Reply(stamp=STAMP, ok=True),
+    ExecutorCommand: lambda: ExecutorCommand(stamp=STAMP, op="skip", target_id=2),
 }
 
 VARIANTS: list[Message] = [
@@ -356,6 +358,7 @@ DESIGN_KEYS = {
     "executor/global_path": GlobalPath,
     "executor/state": ExecutorState,
     "executor/events": ExecutorEvent,
+    "executor/command": ExecutorCommand,
     "planner/local_path": LocalPath,
     "planner/replan": ReplanRequest,
     "health/*": Health,

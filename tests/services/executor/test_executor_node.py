@@ -1,0 +1,544 @@
+"""The executor node on a memory bus, the test driving the clock (the node's ``now`` and
+``step(t)``, the stamps of the odometry it publishes): the first action's path after
+start, arrival → sampling → the sampler's servo query and one sample record → the next
+action, the crossing timer, operator commands answered ok/error, the state file and a
+resumed node (phase and the timer's elapsed time kept), refusal of another policy's state
+and of a disagreeing mission/origin, malformed input counted."""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+from pathlib import Path
+from typing import Any
+
+import msgpack
+import numpy as np
+import pytest
+from support.executor_policies import ORIGIN, tiny, write_policy
+from support.helpers import HandledBus, NodeRig, wait_for, wait_or_fail
+
+from common.bus import Bus
+from common.config import ConfigError, load
+from common.messages import (
+    ExecutorCommand,
+    ExecutorEvent,
+    ExecutorState,
+    GlobalPath,
+    MissionOrigin,
+    Odom,
+    Reply,
+    SonarDepth,
+    VehicleCommand,
+)
+from services.executor import statefile
+from services.executor.node import (
+    ExecutorConfig,
+    ExecutorNode,
+    main,
+)
+from services.executor.samplelog import SampleLog, SampleRecord
+from services.executor.samplelog import load as load_samples
+from services.executor.walker import WalkerParams
+
+T0 = 100.0
+LAT, LON = 43.0001, -78.9999  # what the fake odometry says (any valid value)
+LIMIT0 = 5.0 / 0.8 * 1.5 + 30.0  # the pinch's timer (walker defaults), s
+
+
+class FakeVehicle:
+    """A ``vehicle/command`` queryable answering ``ok`` (or ``error``) and recording requests."""
+
+    def __init__(self, bus: Bus) -> None:
+        self.requests: list[VehicleCommand] = []
+        self.error: str | None = None
+        bus.serve(VehicleCommand.TOPIC, self.handle)
+
+    def handle(self, req: VehicleCommand) -> Reply:
+        self.requests.append(req)
+        return Reply(ok=True) if self.error is None else Reply(ok=False, error=self.error)
+
+
+class Rig(NodeRig):
+    def __init__(self, bus: Bus, cfg: ExecutorConfig, t: float = T0) -> None:
+        self.t = t
+        self.node_bus = HandledBus(bus)
+        node = ExecutorNode(self.node_bus, cfg, now=lambda: self.t)  # type: ignore[arg-type]
+        super().__init__(bus, node)
+        self.node: ExecutorNode
+        # published before the recorders below existed (a resumed node's command)
+        self._early = {
+            t: node.counters[f"{t}.published"] for t in (GlobalPath.TOPIC, ExecutorEvent.TOPIC)
+        }
+        self.paths: list[GlobalPath] = self.record(GlobalPath.TOPIC)
+        self.states: list[ExecutorState] = self.record(ExecutorState.TOPIC)
+        self.events: list[ExecutorEvent] = self.record(ExecutorEvent.TOPIC)
+        self.origins: list[MissionOrigin] = self.record(MissionOrigin.TOPIC)
+
+    # -- inputs ----------------------------------------------------------------------------
+    def publish(self, topic: str, msg: Any) -> None:
+        n = self.node_bus.handled[topic]
+        self.bus.publish(topic, msg)
+        assert wait_for(lambda: self.node_bus.handled[topic] > n, 5.0, step=0.001), topic
+
+    def odom(self, x: float, y: float, t: float, fix_ok: bool = True, v: float = 0.0) -> None:
+        """One nav/odom at clock ``t`` (the node's clock moves there too)."""
+        self.t = t
+        self.publish(
+            Odom.TOPIC,
+            Odom(
+                lat=LAT, lon=LON, x=x, y=y, yaw=0.0, v=v, omega=0.0, fix_ok=fix_ok, hdop=1.0,
+                stamp=t,
+            ),
+        )  # fmt: skip
+
+    def stay(self, x: float, y: float, t0: float, n: int = 8, dt: float = 0.2) -> float:
+        """``n`` fixes at (x, y) from ``t0`` every ``dt`` s; returns the last stamp."""
+        for i in range(n):
+            self.odom(x, y, t0 + i * dt)
+        return t0 + (n - 1) * dt
+
+    def step(self, t: float) -> None:
+        self.t = t
+        self.node.step(t)
+
+    def cmd(self, op: str, **kw: Any) -> Reply:
+        return self.bus.query(
+            ExecutorCommand.TOPIC, ExecutorCommand(op=op, stamp=self.t, **kw), timeout=5.0
+        )
+
+    # -- outputs ---------------------------------------------------------------------------
+    def published(self, n: int) -> list[GlobalPath]:
+        """The node's global paths once ``n`` have been delivered (fails after 5 s)."""
+        wait_or_fail(lambda: len(self.paths) >= n, 5.0, f"{n} global paths")
+        return self.paths
+
+    def last_path(self) -> GlobalPath:
+        n = self.node.counters[f"{GlobalPath.TOPIC}.published"]
+        return self.published(n - self._early[GlobalPath.TOPIC])[-1]
+
+    def kinds(self) -> list[str]:
+        n = (
+            self.node.counters[f"{ExecutorEvent.TOPIC}.published"]
+            - self._early[ExecutorEvent.TOPIC]
+        )
+        wait_or_fail(lambda: len(self.events) >= n, 5.0, f"{n} events")
+        return [e.kind for e in self.events]
+
+    def wait_sampler(self) -> None:
+        th = self.node.sampler_thread
+        assert th is not None
+        th.join(10.0)
+        assert not th.is_alive()
+
+
+@pytest.fixture
+def bus():  # noqa: ANN201
+    b = Bus.memory()
+    yield b
+    b.close()
+
+
+@pytest.fixture
+def vehicle(bus: Bus) -> FakeVehicle:
+    return FakeVehicle(bus)
+
+
+@pytest.fixture
+def bus2():  # noqa: ANN201
+    """Another memory bus with its own fake vehicle, for a second node: a stopped node's
+    queryable stays declared on its bus (a process's would go with it)."""
+    b = Bus.memory()
+    yield b, FakeVehicle(b)
+    b.close()
+
+
+@pytest.fixture
+def policy_file(tmp_path: Path) -> Path:
+    return write_policy(tmp_path / "tiny.policy.json")
+
+
+@pytest.fixture
+def make(bus: Bus, tmp_path: Path, policy_file: Path):  # noqa: ANN201
+    rigs: list[Rig] = []
+
+    def build(t: float = T0, on: Bus | None = None, **changes: Any) -> Rig:
+        kw: dict[str, Any] = {"policy": str(policy_file), "state_dir": str(tmp_path / "state")}
+        kw.update(changes)
+        rig = Rig(bus if on is None else on, ExecutorConfig(**kw), t)
+        rigs.append(rig)
+        return rig
+
+    yield build
+    for r in rigs:
+        r.close()
+
+
+def to_sampling(rig: Rig) -> float:
+    """Start at T0 and arrive at T1 (10, 0): the node holds there to sample. Returns the
+    clock time of the arrival."""
+    assert rig.cmd("start").ok
+    t = rig.stay(10.0, 0.0, T0 + 1.0)
+    assert rig.node.mission is not None and rig.node.mission.walker.phase == "sampling"
+    return t
+
+
+def to_attempt(rig: Rig, vehicle: FakeVehicle) -> float:
+    """Start, arrive at T1, sample it: the crossing of edge 0 begins. Returns its start."""
+    t = to_sampling(rig) + 30.5
+    rig.step(t)
+    rig.wait_sampler()
+    assert rig.node.mission is not None and rig.node.mission.walker.phase == "attempting"
+    return t
+
+
+def state_doc(rig: Rig) -> dict[str, Any]:
+    assert rig.node.mission is not None
+    return json.loads(rig.node.mission.state_file.read_text())
+
+
+# ------------------------------------------------------------------------------------ tests
+
+
+def test_start_publishes_the_first_actions_path_and_state(make) -> None:  # noqa: ANN001
+    rig = make()
+    assert rig.node.health().status == "ok", rig.node.health().message
+    assert rig.cmd("start").ok
+    p = rig.last_path()
+    assert p.action_id == "0" and p.edge_id == -1
+    assert np.allclose(p.points[0], [0, 0]) and np.allclose(p.points[-1], [10, 0])
+    assert np.max(np.hypot(*np.diff(p.points, axis=0).T)) <= 2.0 + 1e-9
+    assert p.speed_hint == pytest.approx(0.8) and p.goal_tolerance_m == pytest.approx(3.0)
+    assert rig.kinds()[:2] == ["start", "action"]
+    rig.node.publish_state()
+    st = wait_or_fail(lambda: rig.states, 5.0, "executor/state")[-1]
+    assert (st.phase, st.policy_node, st.visited, st.edges) == ("moving", "0", [], ["A", "A"])
+    doc = state_doc(rig)
+    assert doc["policy_sha256"] == rig.node.mission.sha256
+    assert doc["state"]["walker"]["phase"] == "moving"
+    # republished with the same action and a fresh stamp
+    rig.t = T0 + 0.5
+    rig.node.republish()
+    again = rig.last_path()
+    assert again.action_id == "0" and again.stamp == T0 + 0.5
+
+
+def test_arrival_sampling_fires_the_servo_once_logs_one_record_then_the_next_action(
+    make,  # noqa: ANN001
+    vehicle: FakeVehicle,
+) -> None:
+    rig = make()
+    t_arr = to_sampling(rig)
+    hold = rig.last_path()
+    assert hold.action_id == "0/sample-1" and hold.points.shape == (1, 2)
+    assert np.allclose(hold.points[0], [10, 0]) and hold.speed_hint == 0.0
+    assert rig.node.counters["arrivals"] == 1
+    rig.step(t_arr + 29.0)  # still holding
+    assert vehicle.requests == [] and rig.node.sampler_thread is None
+    rig.t = t_arr + 30.4
+    rig.publish(SonarDepth.TOPIC, SonarDepth(depth_m=2.5, confidence=90, stamp=rig.t))
+    rig.odom(10.6, 0.8, rig.t)  # where the boat is when the sampler fires
+    rig.step(t_arr + 30.5)
+    rig.wait_sampler()
+    assert [(r.op, r.channel, r.pwm) for r in vehicle.requests] == [("servo", 9, 1900)]
+    records = load_samples(rig.node.mission.samples.path)
+    assert len(records) == 1
+    r = records[0]
+    assert (r.target_id, r.name, r.lat, r.lon) == (1, "T1", LAT, LON)
+    assert r.distance_m == pytest.approx(1.0) and r.depth_m == 2.5
+    assert r.stamp == pytest.approx(t_arr + 30.5)
+    # the next action: the crossing of the pinch (edge 0) from T1 to T2
+    p = rig.last_path()
+    assert p.action_id == "1/cross-0" and p.edge_id == 0
+    assert np.allclose(p.points[-1], [10, 5])
+    assert {"sampler", "sample_logged", "sampled", "attempt"} <= set(rig.kinds())
+    rig.step(t_arr + 40.0)
+    assert len(vehicle.requests) == 1  # never twice
+    assert rig.node.counters["samples_logged"] == 1
+
+
+def test_an_attempt_reached_in_time_is_open_and_a_late_one_blocked(
+    make,  # noqa: ANN001
+    vehicle: FakeVehicle,
+) -> None:
+    rig = make()
+    t_cross = to_attempt(rig, vehicle)
+    rig.step(t_cross + LIMIT0 + 0.1)  # the timer runs out: blocked branch (node 4)
+    w = rig.node.mission.walker
+    assert w.edges == ["U", "A"] and w.node_id == 4
+    p = rig.last_path()
+    assert p.action_id == "4/approach" and np.allclose(p.points[-1], [0, 0])
+    assert "edge_blocked" in rig.kinds()
+    # the approach back to the dock completes on fixes there: the windy edge's crossing
+    rig.stay(0.0, 0.0, t_cross + LIMIT0 + 1.0)
+    p = rig.last_path()
+    assert p.action_id == "4/cross-1" and p.edge_id == 1
+    assert rig.node.detector.status(rig.t).done is False
+
+
+def test_operator_commands_are_answered_ok_or_with_the_reason(
+    make,  # noqa: ANN001
+    bus: Bus,
+    policy_file: Path,
+) -> None:
+    rig = make(policy="")
+    h = rig.node.health()
+    assert h.status == "degraded" and "no policy" in h.message
+    r = rig.cmd("start")
+    assert not r.ok and "no policy loaded" in r.error
+    r = rig.cmd("load", path=str(policy_file.parent / "missing.json"))
+    assert not r.ok and "load refused" in r.error and "missing.json" in r.error
+    assert rig.cmd("load", path=str(policy_file)).ok
+    assert "load" in rig.kinds()
+    assert rig.cmd("start").ok
+    r = rig.cmd("start")
+    assert not r.ok and "already started" in r.error
+    r = rig.cmd("force", outcome="T")
+    assert not r.ok and "no attempt in progress" in r.error
+    rig.odom(2.0, 0.0, T0 + 1.0)
+    assert rig.cmd("pause").ok
+    hold = rig.last_path()
+    assert hold.action_id == "0/pause" and np.allclose(hold.points, [[2.0, 0.0]])
+    assert hold.speed_hint == 0.0
+    r = rig.cmd("pause")
+    assert not r.ok and "already paused" in r.error
+    r = rig.cmd("skip", target_id=2)
+    assert not r.ok and "paused" in r.error
+    assert rig.cmd("resume").ok
+    assert rig.last_path().action_id == "0"
+    r = rig.cmd("skip", target_id=0)
+    assert not r.ok and "not a target" in r.error
+    assert rig.cmd("skip", target_id=2).ok
+    r = rig.cmd("load", path=str(policy_file))
+    assert not r.ok and "phase moving" in r.error
+    assert rig.cmd("abort").ok
+    p = rig.last_path()
+    assert p.action_id == "abort" and np.allclose(p.points[0], [2, 0])
+    assert np.allclose(p.points[-1], [0, 0])
+    kinds = rig.kinds()
+    assert {"start", "pause", "resume", "skip", "abort", "refused"} <= set(kinds)
+    # a request that does not decode: answered ok=false by the bus, counted
+    replies = list(
+        bus._session.get(
+            bus.key(ExecutorCommand.TOPIC),
+            payload=msgpack.packb(
+                {
+                    "v": 1,
+                    "stamp": 1.0,
+                    "op": "skip",
+                    "path": None,
+                    "target_id": None,
+                    "outcome": None,
+                }
+            ),  # fmt: skip
+            timeout=5.0,
+        )
+    )
+    bad = Reply.decode(replies[0].ok.payload.to_bytes())
+    assert not bad.ok and "target_id" in bad.error
+    c = rig.node.health().counters
+    assert c["executor/command.dropped_bad"] == 1
+    assert c["commands_ok"] == 6 and c["commands_refused"] == 8
+
+
+@pytest.mark.parametrize("downtime_counts", [False, True])
+def test_a_new_node_on_the_state_dir_resumes_the_attempt_with_its_elapsed_time(
+    make,  # noqa: ANN001
+    vehicle: FakeVehicle,
+    bus2: tuple[Bus, FakeVehicle],
+    downtime_counts: bool,
+) -> None:
+    params = WalkerParams(resume_counts_downtime=downtime_counts)
+    rig = make(walker=params)
+    t_cross = to_attempt(rig, vehicle)
+    rig.step(t_cross + 10.0)
+    assert rig.node.mission.walker.timer_left_s(rig.t) == pytest.approx(LIMIT0 - 10.0)
+    rig.close()  # the process stops (its state was saved on every change and at stop)
+    assert state_doc(rig)["state"]["walker"]["phase"] == "attempting"
+    rig2 = make(t=t_cross + 25.0, on=bus2[0], walker=params)
+    m = rig2.node.mission
+    assert m is not None and m.resumed and rig2.node.health().status == "ok"
+    w = m.walker
+    assert (w.phase, w.node_id, w.leg, w.visited) == ("attempting", 1, 1, [1])
+    elapsed = 25.0 if downtime_counts else 10.0
+    assert w.timer_left_s(rig2.t) == pytest.approx(LIMIT0 - elapsed)
+    rig2.node.republish()
+    p = rig2.last_path()
+    assert p.action_id == "1/cross-0" and p.edge_id == 0
+    # the resumed crossing completes on fixes at its far end: T (then T2 is sampled)
+    rig2.stay(10.0, 5.0, t_cross + 26.0)
+    assert w.edges == ["T", "A"] and w.phase == "sampling"
+    assert len(vehicle.requests) == 1 and bus2[1].requests == []
+
+
+def test_a_state_written_for_another_policy_is_refused(
+    make,  # noqa: ANN001
+    tmp_path: Path,
+    bus2: tuple[Bus, FakeVehicle],
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    rig = make()
+    assert rig.cmd("start").ok
+    rig.close()
+    other = write_policy(tmp_path / "other.policy.json", tiny(name="other lake"))
+    rig2 = make(policy=str(other), on=bus2[0])
+    h = rig2.node.health()
+    assert h.status == "failed" and "sha256" in h.message and "refusing" in h.message
+    r = rig2.cmd("start")
+    assert not r.ok and "sha256" in r.error
+    rig2.node.publish_origin()
+    rig2.node.republish()
+    rig2.node.step(T0 + 1.0)
+    assert rig2.node.counters[f"{GlobalPath.TOPIC}.published"] == 0
+    assert rig2.node.counters[f"{MissionOrigin.TOPIC}.published"] == 0
+    # as a process: exit 2 with the reason, before any bus is opened
+    state_dir = str(tmp_path / "state")
+    assert main(["--policy", str(other), "--state-dir", state_dir]) == 2
+    err = capsys.readouterr().err
+    assert "asv run executor" in err and "sha256" in err
+    # the state file is untouched
+    doc = json.loads((tmp_path / "state" / "state.json").read_text())
+    assert doc["policy_sha256"] == statefile.policy_hash(tmp_path / "tiny.policy.json")
+
+
+def test_a_disagreeing_mission_origin_is_refused_with_the_difference(make) -> None:  # noqa: ANN001
+    rig = make()
+    rig.node.publish_origin()
+    o = wait_or_fail(lambda: rig.origins, 5.0, "mission/origin")[-1]
+    assert (o.lat0, o.lon0, o.alt0) == (ORIGIN["lat0"], ORIGIN["lon0"], 0.0)
+    wait_or_fail(lambda: rig.node_bus.handled[MissionOrigin.TOPIC] == 1, 5.0, "own origin")
+    # a simulator's origin that agrees: nothing happens
+    rig.publish(MissionOrigin.TOPIC, MissionOrigin(lat0=43.0, lon0=-79.0000001, alt0=0.0))
+    assert rig.node.health().status == "ok"
+    # one 111 m north: refused, nothing is sent any more
+    rig.publish(MissionOrigin.TOPIC, MissionOrigin(lat0=43.001, lon0=-79.0, alt0=0.0))
+    h = rig.node.health()
+    assert h.status == "failed" and "mission/origin" in h.message
+    assert "111." in h.message and "43.0010000" in h.message
+    r = rig.cmd("start")
+    assert not r.ok and "111." in r.error
+    n = rig.node.counters[f"{MissionOrigin.TOPIC}.published"]
+    rig.node.publish_origin()
+    assert rig.node.counters[f"{MissionOrigin.TOPIC}.published"] == n
+    assert rig.node.counters[f"{GlobalPath.TOPIC}.published"] == 0
+    assert rig.node.counters["origin_mismatch"] == 1
+
+
+def test_an_origin_mismatch_during_a_mission_pauses_it_first(make) -> None:  # noqa: ANN001
+    rig = make()
+    assert rig.cmd("start").ok
+    rig.odom(3.0, 0.0, T0 + 1.0)
+    rig.publish(MissionOrigin.TOPIC, MissionOrigin(lat0=43.0, lon0=-79.01, alt0=0.0))
+    assert rig.node.health().status == "failed"
+    hold = rig.last_path()
+    assert hold.action_id == "0/pause" and np.allclose(hold.points, [[3.0, 0.0]])
+    assert state_doc(rig)["state"]["walker"]["paused"] is True
+
+
+def test_a_target_already_in_the_sample_log_is_not_sampled_again(
+    make,  # noqa: ANN001
+    vehicle: FakeVehicle,
+    tmp_path: Path,
+) -> None:
+    (tmp_path / "state").mkdir()
+    log = SampleLog(tmp_path / "state" / "samples.jsonl")
+    log.append(SampleRecord(target_id=1, name="T1", stamp=50.0, lat=LAT, lon=LON, distance_m=0.5))
+    rig = make()
+    t = to_sampling(rig) + 30.5
+    rig.step(t)
+    assert vehicle.requests == [] and rig.node.sampler_thread is None
+    assert "sample_already_logged" in rig.kinds()
+    assert rig.last_path().action_id == "1/cross-0"
+    assert len(load_samples(tmp_path / "state" / "samples.jsonl")) == 1
+
+
+def test_a_failing_sampler_is_retried_then_reported_and_nothing_is_logged(
+    make,  # noqa: ANN001
+    vehicle: FakeVehicle,
+) -> None:
+    vehicle.error = "autopilot link down"
+    rig = make(sampler_attempts=2)
+    t = to_sampling(rig) + 30.5
+    rig.step(t)
+    rig.wait_sampler()
+    assert len(vehicle.requests) == 2
+    assert "sampler_failed" in rig.kinds() and rig.node.counters["sampler_failed"] == 1
+    assert load_samples(rig.node.mission.samples.path) == []
+    # the walker goes on unconfirmed after its confirmation timeout (60 s)
+    rig.step(t + 60.5)
+    assert rig.node.mission.walker.phase == "attempting"
+    assert "sample_unconfirmed" in rig.kinds()
+
+
+def test_no_fix_for_a_while_degrades_health(make) -> None:  # noqa: ANN001
+    rig = make()
+    rig.step(T0 + 6.0)
+    h = rig.node.health()
+    assert h.status == "degraded" and "no GNSS fix yet" in h.message
+    rig.odom(0.0, 0.0, T0 + 6.5)
+    rig.step(T0 + 6.6)
+    assert rig.node.health().status == "ok"
+    rig.odom(0.0, 0.0, T0 + 7.0, fix_ok=False)
+    rig.step(T0 + 12.5)
+    h = rig.node.health()
+    assert h.status == "degraded" and "no GNSS fix for over 5 s" in h.message
+
+
+def test_malformed_odometry_is_dropped_and_counted(make, bus: Bus) -> None:  # noqa: ANN001
+    rig = make()
+    bus.publish_raw(Odom.TOPIC, b"\x93not an odom")
+    bus.publish_raw(Odom.TOPIC, msgpack.packb({"v": 1, "stamp": 1.0, "x": math.nan}))
+    assert wait_for(lambda: rig.node.health().counters["nav/odom.dropped_bad"] == 2, 5.0)
+    assert rig.node.health().counters["fixes"] == 0
+
+
+def test_odometry_distance_is_kept_in_the_state(make) -> None:  # noqa: ANN001
+    rig = make()
+    assert rig.cmd("start").ok
+    for i in range(11):
+        rig.odom(0.1 * i, 0.0, T0 + 1.0 + 0.1 * i, v=1.0)
+    assert rig.node.health().counters["distance_m"] == 1
+    rig.close()
+    assert state_doc(rig)["state"]["distance_m"] == pytest.approx(1.0)
+
+
+def test_config_from_toml_and_refusals(tmp_path: Path) -> None:
+    f = tmp_path / "executor.toml"
+    f.write_text("state_hz = 4.0\n[walker]\nsample_hold_s = 5.0\n[completion]\nmin_fixes = 3\n")
+    cfg = load(ExecutorConfig, f)
+    assert cfg.state_hz == 4.0 and cfg.walker.sample_hold_s == 5.0
+    assert cfg.completion.min_fixes == 3 and cfg.walker.speed_mps == 0.8
+    f.write_text("[walker]\nsampler_pwm = 5\n")
+    with pytest.raises(ConfigError, match="sampler_pwm"):
+        load(ExecutorConfig, f)
+    with pytest.raises(ConfigError, match="path_hz"):
+        ExecutorConfig(path_hz=0.0)
+    bad = tmp_path / "bad.policy.json"
+    bad.write_text("{}")
+    assert main(["--policy", str(bad), "--state-dir", str(tmp_path / "s")]) == 2
+
+
+def test_commands_and_callbacks_from_several_threads_keep_the_walker_consistent(
+    make,  # noqa: ANN001
+) -> None:
+    rig = make()
+    assert rig.cmd("start").ok
+    errors: list[BaseException] = []
+
+    def ticker() -> None:
+        try:
+            for i in range(50):
+                rig.node.step(T0 + 0.01 * i)
+                rig.node.publish_state()
+                rig.node.republish()
+        except BaseException as e:  # noqa: BLE001
+            errors.append(e)
+
+    th = threading.Thread(target=ticker)
+    th.start()
+    for _ in range(5):
+        assert rig.cmd("pause").ok
+        assert rig.cmd("resume").ok
+    th.join(10.0)
+    assert not errors and rig.node.mission.walker.phase == "moving"
