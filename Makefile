@@ -27,8 +27,8 @@ test: $(STAMP)
 test-stress: $(STAMP)
 	$(PY) tests/stress.py -- $(PY) -m pytest -q
 
-# The closed sensing-planning-control loop (tests marked closed_loop; ~5 min, not yet
-# reliable enough for `make test`: docs/architecture.md, "Planner").
+# The closed sensing-planning-control loop (tests marked closed_loop; ~4 min; out of
+# `make test` until its one unexplained failure is understood: docs/architecture.md).
 test-loop: $(STAMP)
 	$(PY) -m pytest -q -m closed_loop
 

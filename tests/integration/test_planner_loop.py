@@ -284,7 +284,7 @@ def _wait_progress(rig: Rig, watch: MapWatch, target_m: float, timeout_s: float,
     )
 
 
-@pytest.mark.closed_loop  # 5 of 6 runs passed; out of `make test` until reliable (Makefile)
+@pytest.mark.closed_loop  # 9 of 9 since the guided planner (5 of 6 before); make test-loop
 @pytest.mark.timeout(900)  # ~4 min at time scale 1; the waits' budgets allow a loaded machine
 def test_avoids_a_sonar_only_rock_and_a_camera_only_log_and_rejoins_the_path() -> None:
     t_wall = time.monotonic()
