@@ -26,7 +26,8 @@
   sample whose record is not in the log, the servo is not fired again either (it may have
   fired): the walker goes on unconfirmed after its confirmation timeout.
 * Persistence: after every walker call that changed its ``revision`` the state
-  ``{policy_path, walker: Walker.snapshot(t), sample_log, distance_m, saved_t}`` is written
+  ``{policy_path, policy_original, walker: Walker.snapshot(t), sample_log, distance_m,
+  saved_t}`` is written
   atomically to ``<state-dir>/state.json`` (:mod:`.statefile`, with the policy file's
   SHA-256). A node started on a state dir holding a state for the same policy resumes it
   (``Walker.restore``; an interrupted attempt keeps its elapsed time) and re-publishes the
@@ -35,7 +36,36 @@
   constructed on a bus (tests) reports health ``failed`` with it and sends nothing.
   Without ``--policy`` the policy the state file names is resumed, else the node waits for
   an ``executor/command`` ``load``. ``distance_m``: odometry speed integrated while a
-  mission is in progress (m).
+  mission is in progress (m). After an onboard replan ``policy_path`` is the replanned
+  policy and ``policy_original`` the mission's first one: a node started again with the
+  first one (the same ``--policy``) resumes the replanned policy, its SHA-256 checked
+  against the state's.
+* Events log: every event published on ``executor/events`` is also appended to
+  ``<state-dir>/events.jsonl`` (:func:`services.executor.report.append_event`: one JSON
+  line ``{stamp, kind, text, data}``, fsynced; clock s). Each operator command is a
+  ``command`` event, ``data {op, ok, error}`` plus its ``path`` / ``target_id`` /
+  ``outcome``, after the walker's own events of that command.
+* Track: while a mission is in progress (an active phase, paused too) each ``nav/odom``
+  with ``fix_ok`` at least ``TRACK_PERIOD_S`` (1 clock s) after the last row is appended
+  to ``<state-dir>/track.csv`` as ``stamp,x,y`` (clock s, ENU m; a header line when the
+  file is created; flushed per row, fsynced at stop). A truncated last line of either log
+  (a crash mid-write) is cut at start, so that appending does not corrupt it.
+* ``sim/truth`` (optional, a simulator's): a rise of its ``collisions`` count is a
+  ``collision`` event ``data {collisions, new, x, y}`` (the first message is the baseline).
+* Onboard replan (:mod:`.replan`): on a route leg (phase ``moving`` or ``returning``, not
+  paused, not the way home of an abort, a fix within ``fix_timeout_s``) the boat's arc
+  length along the current path (its projection, m) must grow by more than
+  ``replan_no_progress_m`` (2 m) within every ``replan_after_s`` (120 clock s; the watch
+  restarts with each new path, resume and fix outage), else the deterministic edge of the
+  leg's route hop the boat is on is taken as blocked: ``replan_state`` → ``replan`` (the new
+  policy saved beside the current one as ``<stem>.replan-<k>.policy.json``) →
+  ``handover``; the node switches to the new walker, saves the state (new policy path and
+  hash), publishes the ``replan`` event (:meth:`~.replan.ReplanResult.event`) and the new
+  walker's command. A refusal (a stochastic hop found open, a state the replanner refuses,
+  no way home without the edge) is a ``replan_refused`` event ``data {action_id,
+  stalled_s, progress_m, reason}``; the current command stays and the replan is tried
+  again after another ``replan_after_s``. The watch is not persisted: after a restart it
+  starts again.
 * ``mission/origin``: the policy graph's ``origin`` (lat0, lon0; alt0 0 unless given) is
   published latched at ``origin_hz`` (1). Another publisher's origin (a simulator) farther
   than ``origin_tolerance_m`` (horizontal ENU distance) from it is refused: health
@@ -58,8 +88,10 @@ Counters: ``commands_ok``, ``commands_refused``, ``arrivals``, ``samples_logged`
 ``sampler_failed``, ``sampler_already_logged``, ``state_saves``, ``state_save_errors``,
 ``fixes``, ``fixes_rejected`` (by the detector: HDOP out of range, out of order),
 ``internal_refused`` (walker refusals of the node's own calls), ``origin_mismatch``,
-``distance_m``. Events of the node's own besides the walker's: ``load``, ``resumed``,
-``sample_logged``, ``sample_already_logged``, ``sampler_failed``.
+``distance_m``, ``events_log_errors``, ``track_rows``, ``track_errors``, ``collisions``,
+``replans``, ``replans_refused``. Events of the node's own besides the walker's: ``load``,
+``resumed``, ``sample_logged``, ``sample_already_logged``, ``sampler_failed``,
+``command``, ``collision``, ``replan``, ``replan_refused``.
 """
 
 from __future__ import annotations
@@ -73,7 +105,7 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
@@ -89,6 +121,7 @@ from common.messages import (
     MissionOrigin,
     Odom,
     Reply,
+    SimTruth,
     SonarDepth,
     VehicleCommand,
 )
@@ -96,7 +129,9 @@ from common.service import Service, ServiceConfig, run_service, service_argparse
 from mission.policy import Policy, PolicyError
 from services.executor import statefile
 from services.executor.completion import CompletionDetector, CompletionParams
-from services.executor.paths import node_xy
+from services.executor.paths import edge_points, known_edge, node_xy, polyline_length, project
+from services.executor.replan import ReplanError, handover, replan, replan_state
+from services.executor.report import EVENTS_FILE, TRACK_FILE, append_event
 from services.executor.samplelog import SampleLog, SampleLogError, SampleRecord
 from services.executor.walker import (
     ACTIVE,
@@ -114,6 +149,10 @@ STATE_FILE = "state.json"
 SAMPLE_LOG = "samples.jsonl"
 MIN_TOLERANCE_M = 0.1
 """Goal tolerance (m) given to the completion detector when the walker's is smaller."""
+TRACK_HEADER = "stamp,x,y"
+"""``track.csv``'s header (:func:`services.executor.report.load_track`'s columns)."""
+TRACK_PERIOD_S = 1.0
+"""Least clock time (s) between two ``track.csv`` rows."""
 
 
 def default_state_dir() -> Path:
@@ -131,7 +170,8 @@ class ExecutorConfig(ServiceConfig):
     """Policy file (``*.policy.json``); "" = the one the state file names, else none until
     an ``executor/command`` ``load``."""
     state_dir: str = ""
-    """Folder of ``state.json`` and ``samples.jsonl``; "" = :func:`default_state_dir`."""
+    """Folder of ``state.json``, ``samples.jsonl``, ``events.jsonl`` and ``track.csv``;
+    "" = :func:`default_state_dir`."""
     tick_hz: float = 5.0
     """Walker timers and completion checks per clock second."""
     state_hz: float = 2.0
@@ -151,6 +191,12 @@ class ExecutorConfig(ServiceConfig):
     """Timeout of one ``vehicle/command`` servo query (s)."""
     sampler_attempts: int = 3
     """Servo queries before the sampler counts as failed."""
+    replan_after_s: float = 120.0
+    """Onboard replan: clock seconds (default 120) without along-route progress (on a route
+    leg, not paused) before the deterministic edge the boat is on counts as blocked."""
+    replan_no_progress_m: float = 2.0
+    """Onboard replan: along-route progress (m, default 2) within ``replan_after_s`` up to
+    which the boat counts as stalled."""
     walker: WalkerParams = field(default_factory=WalkerParams)
     completion: CompletionParams = field(default_factory=CompletionParams)
 
@@ -167,6 +213,8 @@ class ExecutorConfig(ServiceConfig):
                 "depth_max_age_s",
                 "sampler_timeout_s",
                 "sampler_attempts",
+                "replan_after_s",
+                "replan_no_progress_m",
             ),
         )
 
@@ -177,7 +225,11 @@ class ExecutorConfig(ServiceConfig):
 
 @dataclass
 class Mission:
-    """A loaded policy with its walker (fresh or resumed), sample log and state paths."""
+    """A loaded policy with its walker (fresh or resumed), sample log and state paths.
+
+    ``policy_path`` is the policy walked now (after an onboard replan its
+    ``*.replan-<k>.policy.json``), ``original_path`` the mission's first policy (None: the
+    same file)."""
 
     policy_path: Path
     policy: Policy
@@ -187,6 +239,12 @@ class Mission:
     state_file: Path
     resumed: bool
     distance_m: float = 0.0
+    original_path: Path | None = None
+
+    @property
+    def original(self) -> Path:
+        """The mission's first policy file (before any replan)."""
+        return self.original_path or self.policy_path
 
 
 def _policy_in_state(state_file: Path) -> str:
@@ -201,14 +259,42 @@ def _policy_in_state(state_file: Path) -> str:
         raise ConfigError(f"executor state file {state_file} names no policy: {e!r}") from e
 
 
+def _state_policies(state_file: Path) -> tuple[Path | None, Path | None]:
+    """The resolved ``policy_path`` and ``policy_original`` a state file names (None for
+    what it does not name, or when it cannot be read: :func:`statefile.load` says why)."""
+    try:
+        st = json.loads(state_file.read_text(encoding="utf-8"))["state"]
+        cur, first = st.get("policy_path"), st.get("policy_original")
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return None, None
+
+    def res(x: Any) -> Path | None:
+        return Path(x).expanduser().resolve() if isinstance(x, str) and x else None
+
+    return res(cur), res(first)
+
+
 def open_mission(cfg: ExecutorConfig, policy_path: str | Path, t: float) -> Mission:
     """Load ``policy_path`` and the state dir of ``cfg`` at clock ``t`` (s): a resumed walker
     when the state file is this policy's, else a fresh one (nothing is written). Raises
     ConfigError with the reason for an unreadable or invalid policy, a state of another
     policy (both hashes named), a corrupt state or sample log, or a state dir that cannot
-    be created."""
+    be created.
+
+    After an onboard replan the state names the replanned policy (``policy_path``) and the
+    mission's first one (``policy_original``): given the first one (the ``--policy`` the
+    process was started with), the replanned policy is resumed; its SHA-256 is checked
+    against the state's like any other."""
     folder = cfg.state_path()
     path = Path(policy_path).expanduser().resolve()
+    state_file = folder / STATE_FILE
+    original: Path | None = None
+    current, first = _state_policies(state_file)
+    if current is not None and first is not None and first != current:
+        if path == first:  # the mission was replanned: go on with the replan
+            original, path = first, current
+        elif path == current:
+            original = first
     try:
         policy = Policy.load(path)
         sha = statefile.policy_hash(path)
@@ -219,7 +305,6 @@ def open_mission(cfg: ExecutorConfig, policy_path: str | Path, t: float) -> Miss
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise ConfigError(f"state dir {folder} cannot be created: {e}") from e
-    state_file = folder / STATE_FILE
     resumed, distance = False, 0.0
     if state_file.exists():
         try:
@@ -235,7 +320,22 @@ def open_mission(cfg: ExecutorConfig, policy_path: str | Path, t: float) -> Miss
         samples = SampleLog(folder / SAMPLE_LOG)
     except SampleLogError as e:
         raise ConfigError(str(e)) from e
-    return Mission(path, policy, sha, walker, samples, state_file, resumed, distance)
+    return Mission(path, policy, sha, walker, samples, state_file, resumed, distance, original)
+
+
+def drop_partial_line(path: Path) -> bool:
+    """Cut a log file (``events.jsonl``, ``track.csv``) back to its last complete line, so
+    that what is appended after a crash mid-write does not extend a truncated line (the
+    report refuses a corrupt line in the middle). True when something was cut."""
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        return False
+    if not data or data.endswith(b"\n"):
+        return False
+    with path.open("rb+") as f:
+        f.truncate(data.rfind(b"\n") + 1)
+    return True
 
 
 def graph_origin(policy: Policy) -> Origin | None:
@@ -260,8 +360,9 @@ def _plain(x: Any) -> Any:
 
 
 class ExecutorNode(Service):
-    """Policy executor: nav/odom + sonar/depth + executor/command → executor/global_path,
-    executor/state, executor/events, mission/origin, vehicle/command (sampler)."""
+    """Policy executor: nav/odom + sonar/depth + sim/truth (optional) + executor/command →
+    executor/global_path, executor/state, executor/events, mission/origin, vehicle/command
+    (sampler); events.jsonl, track.csv and state.json in the state dir."""
 
     name = "executor"
     Config = ExecutorConfig
@@ -269,6 +370,7 @@ class ExecutorNode(Service):
         Odom.TOPIC: Odom,
         SonarDepth.TOPIC: SonarDepth,
         MissionOrigin.TOPIC: MissionOrigin,
+        SimTruth.TOPIC: SimTruth,  # optional: a simulator's, for the collision count
     }
     outputs = {
         GlobalPath.TOPIC: GlobalPath,
@@ -311,11 +413,29 @@ class ExecutorNode(Service):
         self._distance = 0.0
         self._started_t = self._time()
         self.sampler_thread: threading.Thread | None = None
+        folder = cfg.state_path()
+        self.events_path = folder / EVENTS_FILE
+        self.track_path = folder / TRACK_FILE
+        self._track_file: IO[str] | None = None
+        self._track_last: float | None = None
+        self._collisions: int | None = None
+        # Progress watch of the current route leg (onboard replan): the leg's key, the
+        # best along-route arc length (m) and the clock time (s) it last grew.
+        self._prog_key: tuple[Any, ...] | None = None
+        self._prog_s = 0.0
+        self._prog_t = 0.0
         for k in ("commands_ok", "commands_refused", "arrivals", "samples_logged", "fixes"):
             self.counters[k] = 0
+        for f in (self.events_path, self.track_path):
+            try:
+                if drop_partial_line(f):
+                    self.log.warning("%s: dropped a truncated last line", f)
+            except OSError as e:
+                self.log.error("%s cannot be checked: %s", f, e)
         self.subscribe(Odom.TOPIC, self._on_odom)
         self.subscribe(SonarDepth.TOPIC, self._on_depth)
         self.subscribe(MissionOrigin.TOPIC, self._on_origin)
+        self.subscribe(SimTruth.TOPIC, self._on_truth)
         self.serve(ExecutorCommand.TOPIC, self._on_command, request_type=ExecutorCommand)
         self.timer(cfg.tick_hz, self._tick, name="tick", main=True)
         self.timer(cfg.state_hz, self.publish_state, name="state")
@@ -343,6 +463,7 @@ class ExecutorNode(Service):
         self.origin = graph_origin(m.policy)
         self._distance = m.distance_m
         self._current, self._tracking = None, False
+        self._prog_key = None
         w = m.walker
         t = self._time()
         self.log.info(
@@ -397,6 +518,7 @@ class ExecutorNode(Service):
             return
         state = {
             "policy_path": str(m.policy_path),
+            "policy_original": str(m.original),
             "walker": m.walker.snapshot(t),
             "sample_log": m.samples.path.name,
             "distance_m": self._distance,
@@ -489,12 +611,54 @@ class ExecutorNode(Service):
         )
 
     def _event(self, kind: str, text: str, data: dict[str, Any], t: float) -> None:
+        """Publish an ``executor/events`` record at clock ``t`` (s) and append it to
+        ``events.jsonl`` (nothing while refusing)."""
         self.log.info("event %s: %s", kind, text)
-        if not self.refusal:
-            self.publish(
-                ExecutorEvent.TOPIC,
-                ExecutorEvent(kind=kind, text=text, data=_plain(dict(data)), stamp=t),
-            )
+        if self.refusal:
+            return
+        plain = _plain(dict(data))
+        self.publish(ExecutorEvent.TOPIC, ExecutorEvent(kind=kind, text=text, data=plain, stamp=t))
+        try:
+            append_event(self.events_path, t, kind, text, plain)
+        except (OSError, ValueError) as e:
+            self.count("events_log_errors")
+            self.log.error("cannot append to the events log %s: %s", self.events_path, e)
+
+    # -- track ---------------------------------------------------------------------------
+    def _track_row(self, msg: Odom) -> None:
+        """Append ``stamp,x,y`` of a fix to ``track.csv`` (at most one per clock second)."""
+        if self._track_last is not None and msg.stamp - self._track_last < TRACK_PERIOD_S:
+            return
+        try:
+            if self._track_file is None:
+                p = self.track_path
+                new = not p.exists() or p.stat().st_size == 0
+                p.parent.mkdir(parents=True, exist_ok=True)
+                self._track_file = p.open("a", encoding="utf-8")
+                if new:
+                    self._track_file.write(TRACK_HEADER + "\n")
+            f = self._track_file
+            f.write(f"{float(msg.stamp):.3f},{float(msg.x):.3f},{float(msg.y):.3f}\n")
+            f.flush()
+        except OSError as e:
+            self.count("track_errors")
+            self.log.error("cannot append to the track %s: %s", self.track_path, e)
+            return
+        self._track_last = msg.stamp
+        self.count("track_rows")
+
+    def _close_track(self) -> None:
+        """Flush, fsync and close ``track.csv``."""
+        f, self._track_file = self._track_file, None
+        if f is None:
+            return
+        try:
+            f.flush()
+            os.fsync(f.fileno())
+        except OSError as e:
+            self.log.error("cannot sync the track %s: %s", self.track_path, e)
+        finally:
+            f.close()
 
     # -- sampling ------------------------------------------------------------------------
     def _trigger(self, trig: TriggerSampler, t: float) -> None:
@@ -612,6 +776,8 @@ class ExecutorNode(Service):
                 self.detector.on_fix(msg.stamp, float(msg.x), float(msg.y), float(msg.hdop))
                 self._last_fix_t = msg.stamp
                 self.counters["fixes_rejected"] = self.detector.rejected_fixes
+                if m is not None and m.walker.phase in ACTIVE and not self.refusal:
+                    self._track_row(msg)
             if m is not None and not self.refusal:
                 t = self._time()
                 self._check_arrival(t)
@@ -620,6 +786,24 @@ class ExecutorNode(Service):
     def _on_depth(self, msg: SonarDepth) -> None:
         with self._lock:
             self._depth = msg
+
+    def _on_truth(self, msg: SimTruth) -> None:
+        """A simulator's ground truth: a rise of its collision count is a ``collision``
+        event (the first message sets the baseline; a count that drops, a restarted
+        simulator, is the new baseline)."""
+        with self._lock:
+            n, prev = int(msg.collisions), self._collisions
+            self._collisions = n
+            if prev is None or n <= prev:
+                return
+            self.counters["collisions"] = n
+            self._event(
+                "collision",
+                f"collision: {n - prev} new contact(s) on {SimTruth.TOPIC} ({n} since the "
+                "simulator started)",
+                {"collisions": n, "new": n - prev, "x": float(msg.x), "y": float(msg.y)},
+                self._time(),
+            )
 
     def _on_origin(self, msg: MissionOrigin) -> None:
         with self._lock:
@@ -657,6 +841,7 @@ class ExecutorNode(Service):
         with self._lock:
             t = self._time()
             reply = self._command(req, t)
+            self._command_event(req, reply, t)
             self.count("commands_ok" if reply.ok else "commands_refused")
             if reply.ok:
                 self.log.info("command %s: ok", req.op)
@@ -664,6 +849,17 @@ class ExecutorNode(Service):
                 self.log.warning("command %s refused: %s", req.op, reply.error)
             self._refresh(t)
             return reply
+
+    def _command_event(self, req: ExecutorCommand, reply: Reply, t: float) -> None:
+        """The ``command`` event of an operator command: ``data {op, ok, error}`` plus the
+        command's arguments (``path``, ``target_id``, ``outcome``) when given."""
+        data: dict[str, Any] = {"op": req.op, "ok": bool(reply.ok), "error": reply.error}
+        for k in ("path", "target_id", "outcome"):
+            v = getattr(req, k)
+            if v is not None:
+                data[k] = v
+        text = f"operator command {req.op}" + (": ok" if reply.ok else f" refused: {reply.error}")
+        self._event("command", text, data, t)
 
     def _command(self, req: ExecutorCommand, t: float) -> Reply:
         if self.refusal:
@@ -739,7 +935,116 @@ class ExecutorNode(Service):
             if m is not None and not self.refusal:
                 self._run(m.walker.tick(t), t, internal=True)
                 self._check_arrival(t)
+                self._watch_progress(t)
             self._refresh(t)
+
+    # -- onboard replan --------------------------------------------------------------------
+    def _watch_progress(self, t: float) -> None:
+        """The onboard replan's trigger at clock ``t`` (s): on a route leg (phase moving or
+        returning, not paused, not aborting, a fix within ``fix_timeout_s``) the boat's
+        along-route arc length must grow by more than ``replan_no_progress_m`` every
+        ``replan_after_s``, else :meth:`_replan_stalled`."""
+        m, cfg, cur, pos = self.mission, self.cfg, self._current, self._position()
+        if m is None or cur is None or pos is None:
+            self._prog_key = None
+            return
+        w = m.walker
+        fresh = self._last_fix_t is not None and t - self._last_fix_t <= cfg.fix_timeout_s
+        if (
+            w.phase not in ("moving", "returning")
+            or w.paused
+            or not self._tracking
+            or cur.speed_hint <= 0
+            or cur.action_id == "abort"
+            or not fresh
+        ):
+            self._prog_key = None  # the watch starts again once it applies
+            return
+        key = (m.policy_path, w.node_id, w.leg, cur.action_id)
+        s = project(cur.points, pos)[2]
+        if key != self._prog_key:
+            self._prog_key, self._prog_s, self._prog_t = key, s, t
+            return
+        if s > self._prog_s + cfg.replan_no_progress_m:
+            self._prog_s, self._prog_t = s, t
+            return
+        if t - self._prog_t < cfg.replan_after_s:
+            return
+        stalled = t - self._prog_t
+        self._prog_t = t  # a refused replan is tried again after another replan_after_s
+        self._replan_stalled(t, s, stalled)
+
+    def _stalled_edge(self, w: Walker, s: float) -> int:
+        """Index into ``graph.edges`` of the deterministic edge the boat is on: the hop of
+        the current leg's route ``at → via… → to`` that holds arc length ``s`` (m).
+        ReplanError when that hop is a stochastic edge (known open)."""
+        g = w.policy.graph
+        node = w.policy.nodes[w.node_id]  # type: ignore[index]
+        st, act = node["state"], node["action"]
+        route = [int(st["at"]), *(int(x) for x in act.get("via", [])), int(act["to"])]
+        hops = [(a, b) for a, b in zip(route[:-1], route[1:], strict=True) if a != b]
+        if not hops:
+            raise ReplanError(f"policy node {w.node_id}'s leg has no edge")
+        arc, ref = 0.0, None
+        for a, b in hops:
+            ref = known_edge(g, a, b, str(st["info"]))
+            arc += polyline_length(edge_points(g, ref, a, w.params.endpoint_tol_m))
+            if s < arc:
+                break
+        assert ref is not None
+        label, edge = ref
+        for i, e in enumerate(g.edges):
+            if e is edge:
+                return i
+        raise ReplanError(
+            f"the boat is on {label} ({edge.u}–{edge.v}), found open: a replan removes "
+            "deterministic edges only"
+        )
+
+    def _replan_stalled(self, t: float, s: float, stalled_s: float) -> None:
+        """Replan without the deterministic edge the stalled boat is on (clock ``t`` s, at
+        arc length ``s`` m of the current leg): save the new policy beside the old, switch
+        to its walker, save the state, publish the ``replan`` event and the new command. A
+        refusal is a ``replan_refused`` event; the current command is kept."""
+        m = self.mission
+        assert m is not None and self._current is not None
+        w, pos, action = m.walker, self._position(), self._current.action_id
+        self.log.warning(
+            "no progress on %s for %.0f s (%.1f m along): replanning", action, stalled_s, s
+        )
+        try:
+            blocked = self._stalled_edge(w, s)
+            res = replan(
+                m.policy, replan_state(w, blocked, pos), blocked, policy_path=m.policy_path
+            )
+            assert res.path is not None
+            sha = statefile.policy_hash(res.path)
+            walker, outs = handover(w, res.policy, t, pos)
+        except (ValueError, statefile.StateFileError) as e:  # ReplanError is a ValueError
+            self.count("replans_refused")
+            self._event(
+                "replan_refused",
+                f"no progress on {action} for {stalled_s:.0f} s: replan refused: {e}",
+                {"action_id": action, "stalled_s": stalled_s, "progress_m": s, "reason": str(e)},
+                t,
+            )
+            return
+        self.mission = Mission(
+            res.path,
+            res.policy,
+            sha,
+            walker,
+            m.samples,
+            m.state_file,
+            False,
+            self._distance,
+            m.original,
+        )
+        self._current, self._tracking, self._prog_key = None, False, None
+        self.count("replans")
+        self._run([res.event(), *outs], t, internal=True)
+        self._save(t, force=True)
+        self._check_arrival(t)
 
     def _check_arrival(self, t: float) -> None:
         """Report the end of the current path to the walker once the detector says so."""
@@ -847,6 +1152,7 @@ class ExecutorNode(Service):
         with self._lock:
             if self.mission is not None and not self.refusal:
                 self._save(self._time(), force=True)
+            self._close_track()
 
 
 def _overrides(args: argparse.Namespace) -> dict[str, Any]:

@@ -29,15 +29,20 @@ from common.messages import (
     MissionOrigin,
     Odom,
     Reply,
+    SimTruth,
     SonarDepth,
     VehicleCommand,
 )
+from services.executor import node as node_module
 from services.executor import statefile
+from services.executor.cli import main as report_main
 from services.executor.node import (
     ExecutorConfig,
     ExecutorNode,
     main,
 )
+from services.executor.replan import ReplanError
+from services.executor.report import load_events, load_track
 from services.executor.samplelog import SampleLog, SampleRecord
 from services.executor.samplelog import load as load_samples
 from services.executor.walker import WalkerParams
@@ -542,3 +547,182 @@ def test_commands_and_callbacks_from_several_threads_keep_the_walker_consistent(
         assert rig.cmd("resume").ok
     th.join(10.0)
     assert not errors and rig.node.mission.walker.phase == "moving"
+
+
+# ------------------------------------------------------- events log, track, onboard replan
+
+
+def stall(rig: Rig, x: float, y: float, t0: float, t1: float, dt: float = 1.0) -> float:
+    """Fixes at (x, y) and a tick every ``dt`` clock s from ``t0`` to ``t1``; the last t."""
+    t = t0
+    while t <= t1 + 1e-9:
+        rig.odom(x, y, t)
+        rig.step(t)
+        t += dt
+    return t - dt
+
+
+def test_the_events_log_holds_every_published_event_and_each_operator_command(
+    make,  # noqa: ANN001
+) -> None:
+    rig = make()
+    assert rig.cmd("start").ok
+    rig.odom(2.0, 0.0, T0 + 1.0)
+    assert rig.cmd("pause").ok
+    assert not rig.cmd("skip", target_id=2).ok  # refused while paused
+    assert rig.cmd("resume").ok
+    assert rig.cmd("skip", target_id=2).ok
+    # a simulator's collision count: the first message is the baseline, each rise an event
+    for n in (1, 1, 2, 4, 4):
+        rig.publish(SimTruth.TOPIC, SimTruth(x=2.0, y=0.0, yaw=0.0, v=0.0, collisions=n,
+                                             in_contact=False, stamp=rig.t))  # fmt: skip
+    kinds = rig.kinds()
+    records = load_events(rig.node.events_path)
+    assert [r["kind"] for r in records] == kinds
+    assert len(records) == rig.node.counters[f"{ExecutorEvent.TOPIC}.published"]
+    cmds = [r["data"] for r in records if r["kind"] == "command"]
+    assert [(c["op"], c["ok"]) for c in cmds] == [
+        ("start", True), ("pause", True), ("skip", False), ("resume", True), ("skip", True),
+    ]  # fmt: skip
+    assert cmds[2]["error"] and "paused" in cmds[2]["error"] and cmds[4]["target_id"] == 2
+    assert cmds[0]["error"] is None
+    hits = [r["data"]["collisions"] for r in records if r["kind"] == "collision"]
+    assert hits == [2, 4]
+    assert all(r["stamp"] >= T0 for r in records)
+
+
+def test_the_track_is_written_at_most_once_a_clock_second_and_the_report_renders(
+    make,  # noqa: ANN001
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    rig = make()
+    rig.odom(0.0, 0.0, T0 + 0.1)  # idle: not on the track
+    assert rig.cmd("start").ok
+    for i in range(30):  # 6 clock s of fixes at 5 Hz along the first leg
+        rig.odom(0.2 * i, 0.0, T0 + 1.0 + 0.2 * i, v=1.0)
+    rig.odom(6.0, 0.0, T0 + 7.5, fix_ok=False)  # no fix: not on the track
+    rig.close()
+    text = (tmp_path / "state" / "track.csv").read_text()
+    lines = text.splitlines()
+    assert lines[0] == "stamp,x,y" and text.endswith("\n")
+    track = load_track(tmp_path / "state" / "track.csv")
+    assert track is not None and len(track) == 6
+    assert np.all(np.diff(track[:, 0]) >= 1.0 - 1e-9)
+    assert track[0, 0] == pytest.approx(T0 + 1.0) and track[-1, 1] == pytest.approx(5.0)
+    # a restarted node appends (no second header), after cutting a truncated last line
+    with (tmp_path / "state" / "track.csv").open("a") as f:
+        f.write("123.4,5")
+    rig2 = make(t=T0 + 8.0)
+    rig2.odom(5.5, 0.0, T0 + 8.0)
+    rig2.close()
+    track = load_track(tmp_path / "state" / "track.csv")
+    assert len(track) == 7 and (tmp_path / "state" / "track.csv").read_text().count("stamp") == 1
+    # asv executor report renders the folder
+    assert report_main(["report", str(tmp_path / "state")]) == 0
+    assert "report.json" in capsys.readouterr().out
+    rep = json.loads((tmp_path / "state" / "report.json").read_text())
+    assert rep["distance_source"] == "track" and rep["distance_m"] == pytest.approx(5.5)
+    assert rep["collisions"] == 0 and rep["interventions"] == 0
+    assert [o["op"] for o in rep["operator_commands"]] == ["start"]
+    assert (tmp_path / "state" / "report.png").stat().st_size > 0
+    assert "Mission report" in (tmp_path / "state" / "report.md").read_text()
+
+
+def test_a_stalled_boat_on_a_deterministic_edge_replans_and_a_restart_resumes_the_replan(
+    make,  # noqa: ANN001
+    tmp_path: Path,
+    policy_file: Path,
+    bus2: tuple[Bus, FakeVehicle],
+) -> None:
+    rig = make(replan_after_s=30.0)
+    assert rig.cmd("start").ok
+    old = rig.node.mission
+    t = stall(rig, 1.0, 0.0, T0 + 1.0, T0 + 30.5)  # 29.5 s without progress: not yet
+    assert rig.node.mission is old and "replan" not in rig.kinds()
+    t = stall(rig, 1.2, 0.0, t + 1.0, t + 1.0)  # 30.5 s: edges[0] (dock–T1) is blocked
+    m = rig.node.mission
+    new_file = tmp_path / "tiny.replan-1.policy.json"
+    assert m is not old and m.policy_path == new_file.resolve() and new_file.is_file()
+    assert m.original == policy_file.resolve()
+    assert all({e.u, e.v} != {0, 1} for e in m.policy.graph.edges)
+    wait_or_fail(lambda: [e for e in rig.events if e.kind == "replan"], 5.0, "replan event")
+    ev = [e for e in rig.events if e.kind == "replan"][-1]
+    assert ev.data["edge"]["index"] == 0 and ev.data["at"] == 0 and ev.data["k"] == 1
+    assert ev.data["path"] == str(m.policy_path)
+    assert rig.node.counters["replans"] == 1
+    # the new walker goes on: its first action is published, the state names the replan
+    w = m.walker
+    assert w.phase in ("moving", "attempting") and w.node_id == m.policy.root
+    p = rig.last_path()
+    assert p.action_id.startswith(f"{m.policy.root}")
+    doc = state_doc(rig)
+    assert doc["state"]["policy_path"] == str(new_file.resolve())
+    assert doc["state"]["policy_original"] == str(policy_file.resolve())
+    assert doc["policy_sha256"] == statefile.policy_hash(new_file)
+    assert "replan" in [r["kind"] for r in load_events(rig.node.events_path)]
+    rig.close()
+    # a restart with the same --policy resumes on the replanned policy
+    rig2 = make(t=t + 5.0, on=bus2[0], replan_after_s=30.0)
+    m2 = rig2.node.mission
+    assert m2 is not None and m2.resumed and rig2.node.health().status != "failed"
+    assert m2.policy_path == new_file.resolve() and m2.original == policy_file.resolve()
+    assert (m2.walker.phase, m2.walker.node_id) == (w.phase, w.node_id)
+    rig2.node.republish()
+    assert rig2.last_path().action_id == p.action_id
+    # the replanned policy attempts the windy edge from the dock: reaching T2 opens it
+    assert p.action_id == "0/cross-1" and m2.walker.phase == "attempting"
+    rig2.stay(10.0, 5.0, t + 6.0)
+    assert m2.walker.edges == ["A", "T"] and m2.walker.phase == "sampling"
+    # and the report reads the replanned mission
+    rig2.close()
+    assert report_main(["report", str(tmp_path / "state"), "--no-png"]) == 0
+    rep = json.loads((tmp_path / "state" / "report.json").read_text())
+    assert len(rep["replans"]) == 1 and rep["removed_edges"][0]["u"] == 0
+
+
+def test_no_replan_while_paused_or_while_progressing(make) -> None:  # noqa: ANN001
+    rig = make(replan_after_s=30.0)
+    assert rig.cmd("start").ok
+    old = rig.node.mission
+    # progressing slowly: 3 m per 30 s (> 2 m), the leg not yet done
+    t = T0 + 1.0
+    for i in range(60):
+        t = T0 + 1.0 + i
+        rig.odom(0.1 * i, 0.0, t)
+        rig.step(t)
+    assert rig.node.mission is old
+    # stopped and paused: no replan however long
+    assert rig.cmd("pause").ok
+    t = stall(rig, 5.9, 0.0, t + 1.0, t + 100.0)
+    assert rig.node.mission is old
+    # resumed: the watch starts again from the resume
+    assert rig.cmd("resume").ok
+    t0 = t
+    t = stall(rig, 5.9, 0.0, t0 + 1.0, t0 + 29.0)
+    assert rig.node.mission is old
+    assert "replan" not in rig.kinds() and "replan_refused" not in rig.kinds()
+    stall(rig, 5.9, 0.0, t0 + 31.0, t0 + 31.0)
+    assert rig.node.mission is not old
+
+
+def test_a_refused_replan_is_an_event_and_the_boat_keeps_its_command(
+    make,  # noqa: ANN001
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    def refuse(*a: Any, **k: Any) -> Any:
+        raise ReplanError("cannot replan without edge 0–1: no way home")
+
+    monkeypatch.setattr(node_module, "replan", refuse)
+    rig = make(replan_after_s=30.0)
+    assert rig.cmd("start").ok
+    old = rig.node.mission
+    before = rig.last_path()
+    t = stall(rig, 1.0, 0.0, T0 + 1.0, T0 + 32.0)
+    assert rig.node.mission is old and rig.node.counters["replans_refused"] == 1
+    ev = [e for e in rig.events if e.kind == "replan_refused"]
+    assert len(ev) == 1 and "no way home" in ev[0].data["reason"]
+    assert rig.last_path().action_id == before.action_id == "0"
+    assert old.walker.phase == "moving"
+    stall(rig, 1.0, 0.0, t + 1.0, t + 31.0)  # tried again after another period
+    assert rig.node.counters["replans_refused"] == 2
