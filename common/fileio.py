@@ -38,10 +38,12 @@ def atomic_target(path: str | Path, suffix: str = ".tmp") -> Iterator[Path]:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
-    _fsync_dir(p.parent)
+    fsync_dir(p.parent)
 
 
-def _fsync_dir(folder: Path) -> None:
+def fsync_dir(folder: Path) -> None:
+    """fsync a folder (a new file's name in it is durable); silently skipped where a
+    folder cannot be opened."""
     try:
         dfd = os.open(folder, os.O_RDONLY)
     except OSError:
@@ -67,3 +69,11 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
 def atomic_write_json(path: str | Path, obj: Any, indent: int | None = 1) -> Path:
     """Write ``obj`` as JSON (NaN/inf refused: JSON has no such numbers) atomically."""
     return atomic_write_text(path, json.dumps(obj, indent=indent, allow_nan=False) + "\n")
+
+
+def read_if_exists(path: str | Path) -> bytes | None:
+    """The bytes of ``path``, None when it does not exist (other OSErrors propagate)."""
+    try:
+        return Path(path).read_bytes()
+    except FileNotFoundError:
+        return None

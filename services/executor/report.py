@@ -94,7 +94,7 @@ from typing import Any
 
 import numpy as np
 
-from common.fileio import atomic_target, atomic_write_json, atomic_write_text
+from common.fileio import atomic_target, atomic_write_json, atomic_write_text, read_if_exists
 from mission.evaluate import initial_info, privileged_cost
 from mission.graph import MissionGraph
 from mission.policy import Policy, PolicyError
@@ -188,11 +188,11 @@ def load_events(path: str | Path) -> list[dict[str, Any]]:
     ReportError naming the line of a corrupt record."""
     p = Path(path)
     try:
-        data = p.read_bytes()
-    except FileNotFoundError:
-        return []
+        data = read_if_exists(p)
     except OSError as exc:
         raise ReportError(f"cannot read the events log {p}: {exc}") from exc
+    if data is None:
+        return []
     lines = data.split(b"\n")
     tail = lines.pop()  # b"" when the file ends with a newline
     out = [_event_line(p, i, raw) for i, raw in enumerate(lines, start=1)]

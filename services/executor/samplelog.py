@@ -31,6 +31,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from common.fileio import fsync_dir, read_if_exists
+
 SAMPLE_LOG_VERSION = 1
 
 log = logging.getLogger("asv.executor")
@@ -178,23 +180,10 @@ def load(path: str | Path) -> list[SampleRecord]:
     ``asv.executor``). Read-only."""
     p = Path(path)
     try:
-        data = p.read_bytes()
-    except FileNotFoundError:
-        return []
+        data = read_if_exists(p)
     except OSError as exc:
         raise SampleLogError(f"cannot read the sample log {p}: {exc}") from exc
-    return _parse(p, data)[0]
-
-
-def _fsync_dir(folder: Path) -> None:
-    try:
-        fd = os.open(folder, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
+    return [] if data is None else _parse(p, data)[0]
 
 
 class SampleLog:
@@ -262,4 +251,4 @@ class SampleLog:
         finally:
             os.close(fd)
         if created:
-            _fsync_dir(self.path.parent)
+            fsync_dir(self.path.parent)

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from support.executor_policies import SOUTH, XY, tiny
 
 from common.messages import ExecutorEvent, ExecutorState, GlobalPath
 from mission.evaluate import all_worlds, run_policy
@@ -35,71 +36,15 @@ from services.executor.walker import (
 ROOT = Path(__file__).resolve().parents[3]
 LAKE = ROOT / "mission" / "examples" / "lake" / "lake.graph.json"
 
-# Dock 0 at the origin, target T1 = 1 10 m east, target T2 = 2 5 m north of T1.
-# Deterministic: 0–1 straight (10 m); 0–2 the long way round by the south (95 m polyline).
-# Stochastic 0: pinch 1–2 (5 m, straight); stochastic 1: windy 0–2 (12 m, straight 11.2 m:
-# shorter than the known way 2–1–0 of 15 m, so abort must not take it while it is A).
-XY = [[0.0, 0.0], [10.0, 0.0], [10.0, 5.0]]
-SOUTH = [[0.0, 0.0], [0.0, -40.0], [10.0, -40.0], [10.0, 5.0]]
-GRAPH: dict[str, Any] = {
-    "name": "tiny",
-    "n_nodes": 3,
-    "start": 0,
-    "targets": [1, 2],
-    "xy": XY,
-    "edges": [
-        {"u": 0, "v": 1, "length": 10.0},
-        {"u": 0, "v": 2, "length": 100.0, "path": SOUTH},
-    ],
-    "stochastic_edges": [
-        {"u": 1, "v": 2, "length": 5.0, "p_block": 0.5, "kind": "pinch"},
-        {"u": 0, "v": 2, "length": 12.0, "p_block": 0.25, "kind": "windy"},
-    ],
-    "nodes": [{"kind": "start", "name": "dock"}, {"kind": "target", "name": "T1"}, {}],
-}
-
-
-def or_node(
-    nid: int, at: int, visited: list[int], info: str, kind: str, to: int, nxt: int | None,
-    edge_id: int = -1, via: list[int] | None = None,
-) -> dict[str, Any]:  # fmt: skip
-    return {
-        "id": nid,
-        "kind": "or",
-        "state": {"at": at, "visited": visited, "info": info},
-        "action": {"kind": kind, "to": to, "edge_id": edge_id, "cost": 0.0, "via": via or []},
-        "next": nxt,
-    }
-
-
-def and_node(nid: int, edge_id: int, p: float, t: int, b: int) -> dict[str, Any]:
-    return {"id": nid, "kind": "and", "edge_id": edge_id, "p_traversable": p,
-            "traversable": t, "blocked": b}  # fmt: skip
-
-
-# 0 go to T1; 1 attempt the pinch from T1 (no approach). Open (3): home via T1. Blocked (4):
-# back to the dock and attempt the windy edge; open (6): home over it; blocked (7): the long
-# way round to T2 (8) and home the same way.
-NODES = [
-    or_node(0, 0, [], "AA", "move", 1, 1),
-    or_node(1, 1, [1], "AA", "attempt", 1, 2, edge_id=0),
-    and_node(2, 0, 0.5, 3, 4),
-    or_node(3, 2, [1, 2], "TA", "home", 0, None, via=[1]),
-    or_node(4, 1, [1], "UA", "attempt", 0, 5, edge_id=1),
-    and_node(5, 1, 0.75, 6, 7),
-    or_node(6, 2, [1, 2], "UT", "home", 0, None),
-    or_node(7, 0, [1], "UU", "move", 2, 8),
-    or_node(8, 2, [1, 2], "UU", "home", 0, None),
-]
-DOC: dict[str, Any] = {
-    "version": 1,
-    "graph": GRAPH,
-    "expected_cost": 60.0,
-    "lower_bound": 60.0,
-    "solver": {"name": "by-hand", "expansions": 0, "states": 9, "seconds": 0.0},
-    "root": 0,
-    "nodes": NODES,
-}
+# support.executor_policies' TINY (dock 0, T1 10 m east, T2 5 m north of T1; stochastic
+# 0 a pinch 1–2 of 5 m, 1 a windy 0–2 of 12 m, straight 11.2 m: shorter than the known way
+# 2–1–0 of 15 m, so abort must not take it while it is A), here without its origin and
+# with T2 unnamed.
+DOC: dict[str, Any] = tiny(
+    nodes=[{"kind": "start", "name": "dock"}, {"kind": "target", "name": "T1"}, {}]
+)
+del DOC["graph"]["origin"]
+GRAPH: dict[str, Any] = DOC["graph"]
 SPEED, FACTOR, MARGIN, HOLD = 0.8, 1.5, 30.0, 30.0
 
 
