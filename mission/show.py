@@ -73,13 +73,15 @@ def node_label(graph: MissionGraph, i: int) -> str:
     return f"T{i}" if i in graph.targets else str(i)
 
 
-def _polyline(e: Any, xy: np.ndarray, use_path: bool) -> np.ndarray:
+def edge_polyline(e: Any, xy: np.ndarray, use_path: bool) -> np.ndarray:
+    """An edge's drawn line: its ``path`` (ENU m) when ``use_path`` and it has one, else the
+    segment between its nodes' positions ``xy``."""
     if use_path and e.path is not None:
         return np.asarray(e.path, dtype=float)
     return np.array([xy[e.u], xy[e.v]], dtype=float)
 
 
-def _point_along(line: np.ndarray, frac: float) -> np.ndarray:
+def point_along(line: np.ndarray, frac: float) -> np.ndarray:
     """The point at fraction ``frac`` of the arc length of a polyline."""
     seg = np.linalg.norm(np.diff(line, axis=0), axis=1)
     total = float(seg.sum())
@@ -148,13 +150,13 @@ def plot_graph(
     small = 8 if graph.n_nodes <= 25 else 7
 
     for e in graph.edges:
-        line = _polyline(e, xy, has_xy)
+        line = edge_polyline(e, xy, has_xy)
         ax.plot(line[:, 0], line[:, 1], color=EDGE_GREY, lw=0.7, alpha=0.45, zorder=1)
     if route:
         _draw_route(ax, graph, xy, route, has_xy)
     lines = []
     for e in graph.stochastic_edges:
-        line = _polyline(e, xy, has_xy)
+        line = edge_polyline(e, xy, has_xy)
         lines.append(line)
         colour = KIND_COLOURS.get(e.kind, KIND_COLOURS["pinch"])
         lw = 2.0 + 5.0 * float(e.p_block)
@@ -217,8 +219,8 @@ def plot_graph(
     for i, (e, line) in enumerate(zip(graph.stochastic_edges, lines, strict=True)):
         colour = KIND_COLOURS.get(e.kind, KIND_COLOURS["pinch"])
         text = f"e{i} p={e.p_block:.2f}"
-        spots = [(_point_along(line, f), (0, 0)) for f in (0.5, 0.35, 0.65, 0.25, 0.75, 0.15, 0.85)]
-        spots += [(_point_along(line, 0.5), off) for off in ((0, 12), (0, -12))]
+        spots = [(point_along(line, f), (0, 0)) for f in (0.5, 0.35, 0.65, 0.25, 0.75, 0.15, 0.85)]
+        spots += [(point_along(line, 0.5), off) for off in ((0, 12), (0, -12))]
         placer.place(
             text,
             spots,
@@ -327,7 +329,7 @@ def _draw_route(
             shortest[key] = e
     for u, v, eid in route:
         e = graph.stochastic_edges[eid] if eid is not None else shortest.get((min(u, v), max(u, v)))
-        line = _polyline(e, xy, has_xy) if e is not None else np.array([xy[u], xy[v]])
+        line = edge_polyline(e, xy, has_xy) if e is not None else np.array([xy[u], xy[v]])
         if e is not None and e.u != u:
             line = line[::-1]
         ax.plot(
@@ -339,7 +341,7 @@ def _draw_route(
             solid_capstyle="round",
             zorder=2,
         )
-        a, b = _point_along(line, 0.45), _point_along(line, 0.55)
+        a, b = point_along(line, 0.45), point_along(line, 0.55)
         if np.linalg.norm(b - a) > 0:
             ax.annotate(
                 "",

@@ -41,7 +41,7 @@
   first one (the same ``--policy``) resumes the replanned policy, its SHA-256 checked
   against the state's.
 * Events log: every event published on ``executor/events`` is also appended to
-  ``<state-dir>/events.jsonl`` (:func:`services.executor.report.append_event`: one JSON
+  ``<state-dir>/events.jsonl`` (:func:`services.executor.eventlog.append_event`: one JSON
   line ``{stamp, kind, text, data}``, fsynced; clock s). Each operator command is a
   ``command`` event, ``data {op, ok, error}`` plus its ``path`` / ``target_id`` /
   ``outcome``, after the walker's own events of that command.
@@ -129,9 +129,9 @@ from common.service import Service, ServiceConfig, run_service, service_argparse
 from mission.policy import Policy, PolicyError
 from services.executor import statefile
 from services.executor.completion import CompletionDetector, CompletionParams
+from services.executor.eventlog import EVENTS_FILE, TRACK_FILE, append_event, plain
 from services.executor.paths import edge_points, known_edge, node_xy, polyline_length, project
 from services.executor.replan import ReplanError, handover, replan, replan_state
-from services.executor.report import EVENTS_FILE, TRACK_FILE, append_event
 from services.executor.samplelog import SampleLog, SampleLogError, SampleRecord
 from services.executor.walker import (
     ACTIVE,
@@ -344,19 +344,6 @@ def graph_origin(policy: Policy) -> Origin | None:
     if not o:
         return None
     return Origin(float(o["lat0"]), float(o["lon0"]), float(o.get("alt0", 0.0)))
-
-
-def _plain(x: Any) -> Any:
-    """``x`` with numpy scalars and arrays made msgpack-able (lists, Python numbers)."""
-    if isinstance(x, dict):
-        return {str(k): _plain(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_plain(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, np.generic):
-        return x.item()
-    return x
 
 
 class ExecutorNode(Service):
@@ -616,10 +603,10 @@ class ExecutorNode(Service):
         self.log.info("event %s: %s", kind, text)
         if self.refusal:
             return
-        plain = _plain(dict(data))
-        self.publish(ExecutorEvent.TOPIC, ExecutorEvent(kind=kind, text=text, data=plain, stamp=t))
+        data = plain(dict(data))
+        self.publish(ExecutorEvent.TOPIC, ExecutorEvent(kind=kind, text=text, data=data, stamp=t))
         try:
-            append_event(self.events_path, t, kind, text, plain)
+            append_event(self.events_path, t, kind, text, data)
         except (OSError, ValueError) as e:
             self.count("events_log_errors")
             self.log.error("cannot append to the events log %s: %s", self.events_path, e)

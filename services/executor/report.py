@@ -86,7 +86,6 @@ import io
 import json
 import logging
 import math
-import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -98,7 +97,22 @@ from common.fileio import atomic_target, atomic_write_json, atomic_write_text, r
 from mission.evaluate import initial_info, privileged_cost
 from mission.graph import MissionGraph
 from mission.policy import Policy, PolicyError
+from mission.show import (
+    DPI,
+    EDGE_GREY,
+    KIND_COLOURS,
+    TARGET_COLOUR,
+    edge_polyline,
+    node_positions,
+    point_along,
+)
 from services.executor import samplelog, statefile
+from services.executor.eventlog import (  # noqa: F401 - re-exported for the report's readers
+    EVENTS_FILE,
+    TRACK_FILE,
+    append_event,
+    event_record,
+)
 from services.executor.replan import reachable, removed_edges
 from services.executor.walker import Walker
 
@@ -106,8 +120,6 @@ log = logging.getLogger("asv.executor")
 
 STATE_FILE = "state.json"
 SAMPLES_FILE = "samples.jsonl"
-EVENTS_FILE = "events.jsonl"
-TRACK_FILE = "track.csv"
 REPORT_JSON, REPORT_MD, REPORT_PNG = "report.json", "report.md", "report.png"
 
 REPORT_VERSION = 1
@@ -124,51 +136,6 @@ class ReportError(ValueError):
 
 
 # --------------------------------------------------------------------------- events log
-
-
-def _plain(x: Any) -> Any:
-    """JSON-able copy of an event's data: numpy scalars/arrays to Python, non-finite to None."""
-    if isinstance(x, Mapping):
-        return {str(k): _plain(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_plain(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _plain(x.tolist())
-    if isinstance(x, np.generic):
-        x = x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
-
-
-def event_record(
-    stamp: float, kind: str, text: str, data: Mapping[str, Any] | None = None
-) -> dict[str, Any]:
-    """One events-log record ``{stamp, kind, text, data}`` (ValueError for a bad field)."""
-    if isinstance(stamp, bool) or not isinstance(stamp, int | float) or not math.isfinite(stamp):
-        raise ValueError(f"event stamp {stamp!r} is not a finite number of seconds")
-    if not isinstance(kind, str) or not kind:
-        raise ValueError(f"event kind {kind!r} is not a non-empty string")
-    if not isinstance(text, str):
-        raise ValueError(f"event text {text!r} is not a string")
-    return {"stamp": float(stamp), "kind": kind, "text": text, "data": _plain(dict(data or {}))}
-
-
-def append_event(
-    path: str | Path, stamp: float, kind: str, text: str, data: Mapping[str, Any] | None = None
-) -> None:
-    """Append one record to the events log at ``path`` (one ``write``, then fsync)."""
-    line = json.dumps(event_record(stamp, kind, text, data), separators=(",", ":"))
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd = os.open(p, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
-    try:
-        view = memoryview((line + "\n").encode("utf-8"))
-        while view:
-            view = view[os.write(fd, view) :]
-        os.fsync(fd)
-    finally:
-        os.close(fd)
 
 
 def _event_line(path: Path, i: int, raw: bytes) -> dict[str, Any]:
@@ -708,16 +675,6 @@ def markdown(report: Mapping[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def _midpoint(line: np.ndarray) -> np.ndarray:
-    """The point halfway along a polyline (by arc length, ENU m)."""
-    seg = np.hypot(*np.diff(line, axis=0).T)
-    if len(line) < 2 or seg.sum() <= 0:
-        return line[0]
-    s = np.concatenate([[0.0], np.cumsum(seg)])
-    half = 0.5 * s[-1]
-    return np.array([np.interp(half, s, line[:, 0]), np.interp(half, s, line[:, 1])])
-
-
 def _pyplot() -> Any:
     """``matplotlib.pyplot`` on the Agg backend (no display needed), imported when needed."""
     import matplotlib
@@ -728,54 +685,31 @@ def _pyplot() -> Any:
     return plt
 
 
-KIND_COLOURS = {"pinch": "#ff7f0e", "windy": "#d4a017"}
-"""Stochastic edges by kind (as ``asv mission show``): pinch orange, windy gold."""
-EDGE_GREY, TARGET_RED, OPEN_GREEN, BLOCKED_RED, TRACK_BLUE = (
-    "#9a9a9a",
-    "#d62728",
-    "#2ca02c",
-    "#d62728",
-    "#1f3fbf",
-)
-DPI = 110
-
-
-def _positions(graph: MissionGraph) -> np.ndarray:
-    """``(n, 2)`` node positions: ``graph.xy`` (ENU m), else evenly on a circle."""
-    if graph.xy is not None:
-        return np.asarray(graph.xy, dtype=np.float64)
-    a = 2.0 * np.pi * np.arange(graph.n_nodes) / max(1, graph.n_nodes)
-    return np.column_stack([np.cos(a), np.sin(a)])
-
-
-def _line(e: Any, xy: np.ndarray, has_xy: bool) -> np.ndarray:
-    if has_xy and getattr(e, "path", None) is not None:
-        return np.asarray(e.path, dtype=np.float64)
-    return xy[[e.u, e.v]]
+TARGET_RED, OPEN_GREEN, BLOCKED_RED, TRACK_BLUE = TARGET_COLOUR, "#2ca02c", "#d62728", "#1f3fbf"
 
 
 def figure(rec: MissionRecord, report: Mapping[str, Any]) -> Any:
     """``report.png``'s matplotlib figure: the mission's first graph on ENU metres
     (deterministic edges grey, stochastic ones by kind with their id, targets red, the start a
-    star; drawn here rather than by ``mission.show`` so that the executor imports no raster
-    library), the edges replans removed dashed red, the stochastic edges found open / blocked
-    marked, the sampled targets ringed green and the track (when recorded) in blue."""
+    star; ``mission.show``'s colours and geometry), the edges replans removed dashed red, the
+    stochastic edges found open / blocked marked, the sampled targets ringed green and the
+    track (when recorded) in blue."""
     plt = _pyplot()
     from matplotlib.lines import Line2D
 
     g = rec.original.graph
-    xy = _positions(g)
+    xy = node_positions(g)
     has_xy = g.xy is not None
     fig, ax = plt.subplots(figsize=(8.5, 8.5), dpi=DPI, layout="constrained")
     for e in g.edges:
-        line = _line(e, xy, has_xy)
+        line = edge_polyline(e, xy, has_xy)
         ax.plot(line[:, 0], line[:, 1], color=EDGE_GREY, lw=0.8, alpha=0.6, zorder=1)
     for e in report["removed_edges"]:
         line = np.asarray(e["path"]) if e.get("path") and has_xy else xy[[e["u"], e["v"]]]
         ax.plot(line[:, 0], line[:, 1], "--", color=BLOCKED_RED, lw=2.5, zorder=4)
     letters = list(report["edges"].values())
     for i, se in enumerate(g.stochastic_edges):
-        line = _line(se, xy, has_xy)
+        line = edge_polyline(se, xy, has_xy)
         colour = KIND_COLOURS.get(se.kind, KIND_COLOURS["pinch"])
         ax.plot(
             line[:, 0],
@@ -785,7 +719,7 @@ def figure(rec: MissionRecord, report: Mapping[str, Any]) -> Any:
             zorder=3,
             solid_capstyle="butt",
         )
-        mid = _midpoint(line)
+        mid = point_along(line, 0.5)
         c = letters[i] if i < len(letters) else "A"
         if c in "TU":
             ax.scatter(
