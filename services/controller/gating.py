@@ -9,8 +9,11 @@ decision, in order:
   the future: a clock fault) → ``stop``: zero thrust (without a position there is
   nothing to hold);
 * no local path, a stale one (the planner republishes at >= 1 Hz), an infeasible one or
-  one with fewer than two points → ``hold``: station keeping at the latched position
+  one without a point → ``hold``: station keeping at the latched position
   (:mod:`.station`);
+* a fresh, feasible path of exactly one point → ``hold`` with the reason
+  :data:`HOLD_POINT`: the explicit hold (the executor's one-point global path, passed on
+  by the planner), station keeping at *that* point, not where the boat happens to be;
 * otherwise → ``track``.
 """
 
@@ -20,6 +23,9 @@ from dataclasses import dataclass
 from typing import Literal
 
 Action = Literal["track", "hold", "stop"]
+
+HOLD_POINT = "hold point"
+"""The reason of an explicit hold: the local path is the one point to hold station at."""
 
 
 @dataclass(frozen=True)
@@ -63,6 +69,8 @@ def gate(
         return Gate("hold", f"local path stale (> {stale_s:g} s)")
     if not path_feasible:
         return Gate("hold", "local path infeasible")
+    if path_points == 1:
+        return Gate("hold", HOLD_POINT)
     if path_points < 2:
         return Gate("hold", "local path empty")
     return Gate("track")

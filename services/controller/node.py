@@ -7,14 +7,19 @@ drive it) publishes exactly one ``control/cmd`` (v, omega) and one ``control/thr
 (left, right), decided by the pure modules:
 
 * :mod:`.gating`: no or stale odometry → zero thrust; no usable local path → hold
-  station; else track (health degraded with the reason unless tracking);
+  station where the boat is (health degraded with the reason); a one-point local path
+  (the planner passing on the executor's hold) → hold station at *that* point
+  (:meth:`~.station.StationKeeper.hold_at`: driven to at the station speed if the boat is
+  elsewhere; health ok, "holding station at (x, y) as asked": holding was asked for);
+  else track;
 * :mod:`.prediction`: the pose predicted over the odometry's age plus
   ``actuation_delay_s`` (delay compensation);
 * :mod:`.reference` + :mod:`.mpc`: the reference along the path and one MPC solve;
   :mod:`.station`: the one-point reference of station keeping, solved by the same MPC;
 * :mod:`.evasive`: stuck → back off → hold station and ask ``planner/replan`` (reason
   "stuck", on a background thread so the loop never blocks on the query) → track again
-  when a new local path arrives;
+  when a new local path arrives. It is fed a path tangent only while tracking: holding
+  (also at a given point) restarts its window, so a held boat is never "stuck";
 * :mod:`.thrust_model`: (v, omega) → thrust with the gains of the vehicle description
   (:mod:`.vehicle_gains`; ``vehicle_description`` "" = ``$ASV_VEHICLE_DESCRIPTION``,
   else ``heron``). Without gains (an uncalibrated boat) the physics-derived defaults
@@ -32,7 +37,7 @@ from common import clock, vehicle
 from common.messages import ControlCmd, GlobalPath, LocalPath, Odom, ReplanRequest, Thrust
 from common.service import Service, ServiceConfig, Status, run_service
 from services.controller.evasive import EvasiveConfig, EvasiveManoeuvre
-from services.controller.gating import Gate, gate
+from services.controller.gating import HOLD_POINT, Gate, gate
 from services.controller.mpc import MpcConfig, MpcController, MpcResult
 from services.controller.prediction import Pose, lag_s, predict
 from services.controller.reference import Polyline, Reference, sample_reference
@@ -197,7 +202,11 @@ class ControllerNode(Service):
             self._hold(now, odom, pose, "evasive manoeuvre: waiting for a new path")
         elif ref is None:
             self.count(g.counter)
-            self._hold(now, odom, pose, g.reason)
+            at = None
+            if g.reason == HOLD_POINT:
+                assert path is not None
+                at = (float(path.points[0][0]), float(path.points[0][1]))
+            self._hold(now, odom, pose, g.reason, at)
         else:
             self.station.release()
             self._track(now, odom, pose, ref)
@@ -236,21 +245,36 @@ class ControllerNode(Service):
             at_goal = ref.at_end and abs(res.v) < 0.02
             self._status("ok", "at goal" if at_goal else "tracking")
 
-    def _hold(self, now: float, odom: Odom, pose: Pose, reason: str) -> None:
-        """Station keeping at the latched point (``reason`` goes into health)."""
+    def _hold(
+        self,
+        now: float,
+        odom: Odom,
+        pose: Pose,
+        reason: str,
+        at: tuple[float, float] | None = None,
+    ) -> None:
+        """Station keeping (``reason`` goes into health): at the latched point, or at the
+        given point ``at`` (ENU m: the explicit hold, health ok)."""
         if not self.cfg.station.enabled:
             self._stop(now, reason)
             return
         self._enter("hold")
         latches = self.station.latches
-        p = self.station.hold(odom.x, odom.y, odom.yaw)
+        if at is None:
+            p = self.station.hold(odom.x, odom.y, odom.yaw)
+        else:
+            p = self.station.hold_at(at[0], at[1], odom.yaw)
         if self.station.latches != latches:
             self.count("station_latches")
             self.log.info("%s: holding station at (%.1f, %.1f)", reason, p.x, p.y)
         ref = self.station.reference(pose, self.cfg.mpc.K)
         res = self._solve(now, odom, pose, ref, self.cfg.station.v_max, self._hold_gains)
-        if res is not None:
+        if res is None:
+            return
+        if at is None:
             self._status("degraded", f"{reason}: holding station")
+        else:
+            self._status("ok", f"holding station at ({p.x:.1f}, {p.y:.1f}) as asked")
 
     def _solve(
         self,

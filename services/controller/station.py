@@ -1,11 +1,14 @@
-"""Station keeping: hold the boat where it lost its path (pure: poses in, a reference out).
+"""Station keeping: hold the boat where it lost its path, or at a point it is given (pure:
+poses in, a reference out).
 
 Source: Huang, Dugmag, Barfoot, Shkurti, "Stochastic Planning for ASV Navigation Using
 Satellite Images" (ICRA 2023), its lessons learned ("stop and stabilise") and Sec.
 "Local Path Tracking and Control" (the MPC that holds the point).
 
 With no usable path (none yet, stale, infeasible, or while waiting for a replan) the
-boat must not drift with the wind on zero thrust. The point is held with the tracking
+boat must not drift with the wind on zero thrust; and when the local path is one point
+(the executor's explicit hold, e.g. sampling at a target) that point is to be held. The
+point is held with the tracking
 MPC itself (:mod:`.mpc`), given a one-point reference: every one of its K states is the
 held point, every reference control (0, 0), and the speed bound lowered to ``v_max``
 (0.5 m/s) for these solves.
@@ -40,6 +43,12 @@ it when it tracks a path again or loses its odometry). A boat found farther than
 ``relatch_m`` (5 m) from its point was not under this controller's authority in the
 meantime (disarmed, in the autopilot's HOLD, towed); it is latched again where it is
 rather than driven back across the lake.
+
+A point that is *given* (:meth:`StationKeeper.hold_at`: the one-point local path) is
+latched as given, wherever the boat is, and driven to with the same face/settle logic at
+``v_max``; there is no ``relatch_m`` for it (it was asked for). The same point again
+(within ``SAME_POINT_M``, 1 cm) keeps the latch and the heading mode; another point is a
+new latch.
 """
 
 from __future__ import annotations
@@ -51,6 +60,9 @@ import numpy as np
 
 from services.controller.prediction import Pose
 from services.controller.reference import Reference
+
+SAME_POINT_M = 0.01
+"""A given point this close (m) to the latched one is the same point (:meth:`hold_at`)."""
 
 
 @dataclass
@@ -103,9 +115,21 @@ class StationKeeper:
         assert self.point is not None
         return self.point
 
+    def hold_at(self, x: float, y: float, yaw: float) -> Pose:
+        """Hold the given point (x, y) (m; ``yaw`` rad, the boat's heading when latched):
+        latched unless it is the latched point already (within :data:`SAME_POINT_M`:
+        latch and heading mode kept); never relatched for the boat's distance from it
+        (module doc)."""
+        p = self.point
+        if p is None or math.hypot(x - p.x, y - p.y) > SAME_POINT_M:
+            p = self.point = Pose(float(x), float(y), float(yaw))
+            self.facing = False
+            self.latches += 1
+        return p
+
     def reference(self, boat: Pose, K: int) -> Reference:
         """The one-point MPC reference (K steps) for a boat at ``boat`` (the predicted
-        pose) holding the latched point. Call :meth:`hold` first."""
+        pose) holding the latched point. Call :meth:`hold` or :meth:`hold_at` first."""
         p = self.point
         if p is None:
             raise RuntimeError("StationKeeper.reference before hold")

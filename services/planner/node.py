@@ -15,7 +15,16 @@ The callbacks only store the newest inputs. Two timers:
   for ``infeasible_after_s``, a path with ``feasible = false`` (the controller stops and
   holds) — on every tick until a path is found.
 
-``planner/replan`` (``ReplanRequest``) answers ``ok`` at once and plans at the next step.
+A one-point ``executor/global_path`` is the executor's hold (sampling at a target, paused,
+done; ``speed_hint`` 0): the session enters hold mode and plans nothing, and the node
+publishes that point as a one-point ``planner/local_path`` (``feasible``, cost 0) at once,
+then at ``publish_hz`` like any path; the controller holds station at it. A global path of
+two or more points ends the hold. A global path without a point, or without two distinct
+points, is unusable: counted (``global_path.unusable``), health degraded for that step,
+and the previous path or hold stands.
+
+``planner/replan`` (``ReplanRequest``) answers ``ok`` at once and plans at the next step
+(nothing to plan while holding).
 
 Occupied cells stay obstacles for ``obstacle_memory_s`` (30 clock s) after they were last
 seen (:mod:`.memory`): the fused grid can lose a rock while the boat avoids it.
@@ -23,10 +32,11 @@ seen (:mod:`.memory`): the fused grid can lose a rock while the boat avoids it.
 Clearance: the vehicle description's hull half-width plus ``collision.margin_m``
 (``vehicle_description`` as everywhere: "" = ``ASV_VEHICLE_DESCRIPTION``, else heron).
 
-Health: status ok ("on the global path", "veering around obstacles", "idle"), degraded
-without odometry, without a map (the global path is then passed on unchecked) and while
-no path exists (the reason and for how long); counters ``plans``, ``trivial``,
-``searches``, ``no_path``, ``path_cut``, ``window_slides``, ``replans_requested``,
+Health: status ok ("on the global path", "veering around obstacles", "holding station
+at (x, y): the executor's hold", "idle"), degraded without odometry, without a map (the
+global path is then passed on unchecked), while no path exists (the reason and for how
+long) and for an unusable global path; counters ``plans``, ``trivial``, ``searches``,
+``holds`` (holds entered), ``no_path``, ``path_cut``, ``window_slides``, ``replans_requested``,
 ``first_solution_ms`` and ``planning_ms`` of the last search; ``latency_ms`` the moving
 average of the time to a first solution.
 """
@@ -155,16 +165,20 @@ class PlannerNode(Service):
                 self._replan,
             )
             self._replan = None
-        if gp is not None and len(gp.points) >= 2:
+        changed = False
+        if gp is not None:
             try:
                 changed = self.session.set_global_path(
                     GlobalPathIn(gp.action_id, np.asarray(gp.points, float), int(gp.edge_id))
                 )
-            except ValueError as e:  # e.g. every point the same: nothing to follow
+            except ValueError as e:  # no point, every point the same: nothing to follow
                 self.count("global_path.unusable")
                 self.set_status("degraded", f"global path {gp.action_id!r} unusable: {e}")
                 return
-            if changed:
+            if changed and self.session.holding:
+                x, y = self.session.hold  # type: ignore[misc]
+                self.log.info("global path %s: hold at (%.1f, %.1f)", gp.action_id, x, y)
+            elif changed:
                 self.log.info("global path %s (%d points)", gp.action_id, len(gp.points))
         boat = None
         if odom is not None and now - odom.stamp <= self.cfg.stale_s:
@@ -207,8 +221,9 @@ class PlannerNode(Service):
         for k, v in self.session.counters.items():
             self.counters[k] = v
         self.set_status(res.status, res.message)  # type: ignore[arg-type]
-        if self.session.publishable() is not None and not self.session.publishable().feasible:  # type: ignore[union-attr]
-            self._republish()
+        out = self.session.publishable()
+        if out is not None and (not out.feasible or (changed and self.session.holding)):
+            self._republish()  # an infeasible path on every step; a new hold at once
 
     # -- output ------------------------------------------------------------------------
     def _publish(self, out: PathOut) -> None:

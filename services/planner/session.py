@@ -8,8 +8,14 @@ replanning triggers are this project's (docs/architecture.md, "planner").
 
 A :class:`PlannerSession` holds the current global path (as a
 :class:`~.curvilinear.CurvilinearFrame`), the boat's progress along it and the current
-plan. :meth:`PlannerSession.step` is called at the planning rate with the newest inputs and
-plans when
+plan. A global path of exactly one point is the executor's *hold* (sampling at a target,
+paused, done): the session enters hold mode, with no frame and no search, and the path to
+publish is that one point (``feasible``, cost 0), which the controller holds station at;
+:meth:`PlannerSession.step` then plans nothing until a global path of two or more points
+ends the hold. A global path the planner cannot use (no point at all, every point the
+same) raises ``ValueError`` in :meth:`PlannerSession.set_global_path` and changes nothing:
+the previous path or hold stands. :meth:`PlannerSession.step` is called at the planning
+rate with the newest inputs and, unless holding, plans when
 
 * the global path changed (another ``action_id`` or other points),
 * ``planner/replan`` was asked (the controller's evasive manoeuvre, the executor),
@@ -106,21 +112,56 @@ class PlannerSession:
         """The path to publish now (None: nothing)."""
         self.infeasible_since: float | None = None
         self.infeasible_reason = ""
+        self.hold: np.ndarray | None = None
+        """The point (ENU m, shape (2,)) held while the global path is one point (None:
+        not holding)."""
         self._grid_checked: int = -1
+        self._rejected: GlobalPathIn | None = None
         self.counters: dict[str, int] = {}
 
     def _count(self, key: str) -> None:
         self.counters[key] = self.counters.get(key, 0) + 1
 
+    @property
+    def holding(self) -> bool:
+        """True in hold mode (the global path is one point)."""
+        return self.hold is not None
+
     def set_global_path(self, gp: GlobalPathIn) -> bool:
-        """Take a new global path; True when it differs from the current one."""
-        if gp.same_as(self.global_path):
+        """Take a new global path; True when it differs from the current one. One point:
+        hold there (the path to publish is that point); two or more: follow it (planned
+        at the next :meth:`step`). ``ValueError`` for a path that cannot be used (no
+        point, no two distinct points, not finite), which leaves everything as it was and
+        is not raised again for the same path."""
+        if gp.same_as(self.global_path) or gp.same_as(self._rejected):
             return False
+        pts = np.asarray(gp.points, float)
+        try:
+            if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) == 0:
+                raise ValueError("a global path needs at least one ENU point (n×2)")
+            if len(pts) == 1:
+                if not np.isfinite(pts).all():
+                    raise ValueError("a hold point must be finite ENU metres")
+                frame = None
+            else:
+                frame = CurvilinearFrame(pts)
+        except ValueError:
+            self._rejected = gp
+            raise
+        self._rejected = None
         self.global_path = gp
-        self.frame = CurvilinearFrame(gp.points)
+        self.frame = frame
         self.progress = None
         self.plan = None
-        self.current = None
+        if frame is None:
+            self.hold = pts[0].copy()
+            self.current = PathOut(pts[:1].copy(), True, 0.0)
+            self.infeasible_since = None  # holding is not waiting for a path
+            self.counters["no_path_ms"] = 0
+            self._count("holds")
+        else:
+            self.hold = None
+            self.current = None
         return True
 
     def _window_ahead(self, xy: np.ndarray, boat: np.ndarray) -> np.ndarray:
@@ -185,7 +226,11 @@ class PlannerSession:
     ) -> StepResult:
         """One planning step at clock time ``now`` (s) with the newest boat position
         (ENU m), grid (``grid_seq`` numbers grids so that each is checked once) and
-        replan request; ``on_solution`` receives each new path as soon as it exists."""
+        replan request; ``on_solution`` receives each new path as soon as it exists.
+        Holding (a one-point global path), nothing is planned: the hold point stands."""
+        if self.hold is not None:
+            x, y = self.hold
+            return StepResult("ok", f"holding station at ({x:.1f}, {y:.1f}): the executor's hold")
         if self.global_path is None or self.frame is None:
             self.current = None
             return StepResult("ok", "idle: no global path")

@@ -11,6 +11,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 from support.helpers import wait_for
 
@@ -75,7 +76,7 @@ def test_no_odometry_stops_and_no_usable_path_holds(rig: Rig) -> None:
     rig.path(t0, EAST, feasible=False)
     rig.step(t0)
     assert rig.health.message == f"local path infeasible: {HOLDING}"
-    rig.path(t0, [[1.0, 1.0]])
+    rig.path(t0, np.zeros((0, 2)))  # no point (a one-point path is a hold at that point)
     rig.step(t0)
     assert rig.health.message == f"local path empty: {HOLDING}"
     rig.path(t0, [[1.0, 1.0], [1.0, 1.0]])  # two points, no segment
@@ -113,6 +114,30 @@ def test_held_point_pulls_the_boat_back_at_the_station_speed(rig: Rig) -> None:
     assert max(c.v for c in rig.cmd) <= 0.5 + 1e-6
     assert rig.health.message == f"no local path: {HOLDING}"
     assert rig.health.counters["station_latches"] == 1
+
+
+def test_a_one_point_path_holds_at_that_point_ok_and_is_never_stuck(rig: Rig) -> None:
+    """The explicit hold, the boat pinned 3 m from the point (odometry never moves): the
+    command drives towards the point at the station speed for 20 s (twice the stuck
+    window), yet the evasive manoeuvre never fires: holding is not tracking."""
+    t = 0.0
+    for k in range(200):
+        t = 0.1 * k
+        if k % 5 == 0:
+            rig.path(t, [[3.0, 0.0]])
+        rig.odom(t, x=0.0, y=0.0, yaw=0.0, v=0.0)
+        rig.step(t)
+        h = rig.health
+        assert (h.status, h.message) == ("ok", "holding station at (3.0, 0.0) as asked"), t
+    assert rig.cmd[-1].v == pytest.approx(0.5, abs=0.02) and abs(rig.cmd[-1].omega) < 0.05
+    c = rig.health.counters
+    assert c["station_latches"] == 1 and c["hold_hold_point"] == 200
+    assert "replan_requests" not in c and rig.node.evasive.backups == 0
+    # A lost hold (stale) keeps the point held, degraded now: nobody asked any more.
+    rig.odom(t + 1.5)
+    rig.step(t + 1.5)
+    assert rig.health.message == f"local path stale (> 1 s): {HOLDING}"
+    assert rig.cmd[-1].v > 0.3 and rig.health.counters["station_latches"] == 1
 
 
 def test_speed_hint_and_turn_direction(rig: Rig) -> None:

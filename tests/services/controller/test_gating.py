@@ -23,7 +23,11 @@ def test_fresh_inputs_track() -> None:
         (NOW, None, True, 5, Gate("hold", "no local path")),
         (NOW, NOW - 1.01, True, 5, Gate("hold", "local path stale (> 1 s)")),
         (NOW, NOW, False, 5, Gate("hold", "local path infeasible")),
-        (NOW, NOW, True, 1, Gate("hold", "local path empty")),
+        (NOW, NOW, True, 0, Gate("hold", "local path empty")),
+        (NOW, NOW, True, 1, Gate("hold", "hold point")),  # the explicit hold
+        (NOW, NOW, False, 1, Gate("hold", "local path infeasible")),
+        (NOW, NOW - 1.01, True, 1, Gate("hold", "local path stale (> 1 s)")),
+        (NOW - 1.01, NOW, True, 1, Gate("stop", "odometry stale (> 1 s)")),
         (None, None, False, 0, Gate("stop", "no odometry")),  # odometry decides first
     ],
 )
@@ -36,3 +40,4 @@ def test_staleness_edge_and_counter_names() -> None:
     assert Gate("hold", "local path stale (> 1 s)").counter == "hold_local_path_stale"
     assert Gate("stop", "no odometry").counter == "stop_no_odometry"
     assert Gate("track").counter == ""
+    assert Gate("hold", "hold point").counter == "hold_hold_point"

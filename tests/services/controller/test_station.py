@@ -1,5 +1,6 @@
-"""Station keeping: the pure module, and the node holding the simulator's boat against the
-wind once its path is gone (the test owns the clock: ``step(t)``, ``Boat.step``)."""
+"""Station keeping: the pure module, the node holding the simulator's boat against the
+wind once its path is gone, and the node driving it to a point it is asked to hold (a
+one-point local path; the test owns the clock: ``step(t)``, ``Boat.step``)."""
 
 from __future__ import annotations
 
@@ -42,6 +43,24 @@ def test_reference_is_the_point_facing_it_when_far_keeping_the_heading_near() ->
     assert np.allclose(ref.states[:, 2], 0.2)
     with pytest.raises(RuntimeError):
         StationKeeper().reference(Pose(0.0, 0.0, 0.0), K)
+
+
+def test_a_given_point_is_latched_as_given_and_kept_while_it_is_the_same() -> None:
+    st = StationKeeper()
+    st.hold(0.0, 0.0, 0.0)  # latched where the boat is (a lost path) ...
+    assert st.hold_at(30.0, 0.0, 0.5) == Pose(30.0, 0.0, 0.5)  # ... then asked: 30 m off
+    st.reference(Pose(0.0, 0.0, 0.5), K)
+    assert st.facing  # far from it: facing it
+    assert st.hold_at(30.005, 0.004, 1.0) == Pose(30.0, 0.0, 0.5)  # within 1 cm: the same
+    assert st.facing and st.latches == 2
+    assert st.hold_at(30.02, 0.0, 1.0) == Pose(30.02, 0.0, 1.0)  # another point
+    assert not st.facing and st.latches == 3
+    # The boat's distance never relatches a given point (hold() would, beyond relatch_m).
+    for x in (-20.0, 100.0):
+        assert st.hold_at(30.02, 0.0, 0.0) == Pose(30.02, 0.0, 1.0)
+        ref = st.reference(Pose(x, 0.0, 0.0), K)
+        assert np.all(ref.states[:, :2] == [30.02, 0.0])
+    assert st.latches == 3
 
 
 def test_config_is_checked() -> None:
@@ -95,3 +114,30 @@ def test_holds_station_against_the_wind_when_the_path_is_gone(make_rig: Any, see
     drifted, _ = drift_after_losing_the_path(make_rig(off), seed)
     print(f"seed {seed}: zero thrust drifted {drifted:.1f} m")
     assert drifted > 3 * RADIUS_M
+
+
+def test_a_one_point_local_path_is_driven_to_and_held(make_rig: Any) -> None:
+    """The explicit hold: a one-point local path 3 m to the left of a boat at rest heading
+    east. The boat turns to the point and goes, at most at the station speed, and then
+    holds there, not where it was when the path came (calm water, the simulator's boat)."""
+    rig = make_rig()
+    boat = Boat(x=0.0, y=0.0, yaw=0.0)
+    point = np.array([0.0, 3.0])
+    t, dist = 0.0, []
+    while t < 40.0:
+        if round(t / DT) % 5 == 0:
+            rig.path(t, [point])  # the planner republishes the hold
+        s = boat.state
+        rig.odom(t, x=s.x, y=s.y, yaw=s.yaw, v=s.u, omega=s.r)
+        th = rig.step(t)
+        for _ in range(5):
+            boat.step(DT / 5, th.left, th.right)
+        dist.append(float(np.hypot(*(np.array([s.x, s.y]) - point))))
+        t += DT
+    there = next((k * DT for k, d in enumerate(dist) if d < 0.5), math.inf)
+    print(f"within 0.5 m after {there:.1f} s; the last 20 s within {max(dist[-200:]):.2f} m")
+    assert there < 20.0 and max(dist[-200:]) < 0.5  # got there, and stays
+    assert max(c.v for c in rig.cmd) <= StationConfig().v_max + 1e-6
+    h = rig.health
+    assert (h.status, h.message) == ("ok", "holding station at (0.0, 3.0) as asked")
+    assert h.counters["station_latches"] == 1 and h.counters["hold_hold_point"] == len(dist)

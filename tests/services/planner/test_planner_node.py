@@ -1,6 +1,7 @@
 """The planner node on a memory bus, the test driving the clock through ``step(t)``:
 first solution published, global path passed through when free, infeasible only after
-1 s of clock time, replan on request, path cut by new obstacles, bad input counted."""
+1 s of clock time, replan on request, path cut by new obstacles, bad input counted, the
+executor's one-point hold passed on as a one-point local path."""
 
 from __future__ import annotations
 
@@ -147,3 +148,46 @@ def test_a_global_path_of_one_repeated_point_is_counted_not_fatal(rig: Rig) -> N
     assert rig.step(100.0) == []
     h = rig.node.health()
     assert h.counters["global_path.unusable"] == 1 and "unusable" in h.message
+
+
+def test_a_one_point_global_path_is_published_as_a_one_point_hold_at_once(rig: Rig) -> None:
+    """The executor's hold (sampling, paused) replaces the previous leg's local path at
+    once, not at the next republish, and is republished like any path."""
+    g = GridBuilder().disc(15.0, 0.0, 1.0).grid()
+    rig.inputs(100.0, g)
+    assert rig.step(100.0)[-1].points.shape[0] > 2  # following the leg round the rock
+    rig.inputs(100.2, g, x=3.0, path=np.array([[8.0, 2.5]]))
+    out = rig.step(100.2)
+    assert len(out) == 1 and out[0].feasible and out[0].cost == 0.0
+    assert np.array_equal(out[0].points, [[8.0, 2.5]])
+    h = rig.node.health()
+    assert (h.status, h.message) == ("ok", "holding station at (8.0, 2.5): the executor's hold")
+    assert h.counters["holds"] == 1 and h.counters["plans"] == 1  # no plan for the hold
+    # The same hold again (the executor's 1 Hz republication): no new hold, nothing extra
+    # published by the step; the publish timer keeps the hold fresh.
+    rig.inputs(100.4, g, x=3.0, path=np.array([[8.0, 2.5]]))
+    assert rig.step(100.4) == []
+    n = len(rig.paths)
+    rig.node._republish()
+    assert wait_for(lambda: len(rig.paths) == n + 1, 5.0)
+    assert np.array_equal(rig.paths[-1].points, [[8.0, 2.5]]) and rig.paths[-1].feasible
+    assert rig.node.health().counters["holds"] == 1
+    # A leg again: planned and published as before.
+    rig.inputs(100.6, g, x=3.0)
+    out = rig.step(100.6)
+    assert out and out[-1].feasible and len(out[-1].points) > 2
+    assert rig.node.health().counters["plans"] == 2
+
+
+def test_a_global_path_without_a_point_is_counted_and_the_hold_stands(rig: Rig) -> None:
+    rig.inputs(100.0, GridBuilder().grid(), path=np.array([[4.0, 0.0]]))
+    assert np.array_equal(rig.step(100.0)[0].points, [[4.0, 0.0]])
+    rig.inputs(100.2, GridBuilder().grid(), path=np.zeros((0, 2)))
+    assert rig.step(100.2) == []
+    h = rig.node.health()
+    assert h.status == "degraded" and "unusable" in h.message
+    assert h.counters["global_path.unusable"] == 1
+    n = len(rig.paths)
+    rig.node._republish()
+    assert wait_for(lambda: len(rig.paths) == n + 1, 5.0)
+    assert np.array_equal(rig.paths[-1].points, [[4.0, 0.0]])
