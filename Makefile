@@ -6,7 +6,7 @@ PY     := $(VENV)/bin/python
 TORCH_PIN ?= torch==2.13.0
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-stress test-loop bench lint venv clean
+.PHONY: demo test test-stress test-loop test-mission bench lint venv clean
 
 venv: $(STAMP)
 
@@ -31,6 +31,12 @@ test-stress: $(STAMP)
 # `make test` until its one unexplained failure is understood: docs/architecture.md).
 test-loop: $(STAMP)
 	$(PY) -m pytest -q -m closed_loop
+
+# The executor's acceptance missions on the example lake (tests marked mission; ~35 min
+# at ASV_MISSION_SCALE=6, the default): strait open (with a SIGKILL of the executor) and
+# blocked. Out of `make test` for their length.
+test-mission: $(STAMP)
+	$(PY) -m pytest -q -m mission
 
 bench: $(STAMP)
 	@for b in bench/*.py; do echo "== $$b" >&2; $(PY) $$b || exit 1; done

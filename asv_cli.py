@@ -12,6 +12,7 @@ offers; the one module above every package (``common/`` imports nothing above it
     asv map ...                            occupancy grid: PNG and .npz  (services.mapper.cli)
     asv planner ...                        one offline local plan        (services.planner.cli)
     asv executor report STATE_DIR          the mission report            (services.executor.cli)
+    asv mission report STATE_DIR           the same (the issue's name; ALIASES)
     asv demo                               the main job (see README)
 
 Bus flags (``--vehicle``, ``--connect``, ``--wait``) default to ``$ASV_VEHICLE`` and
@@ -47,6 +48,10 @@ GROUPS = {
     "planner": ("services.planner.cli", "local planner: one offline plan"),
     "executor": ("services.executor.cli", "policy executor: the mission report of a state dir"),
 }
+
+# `asv GROUP SUB ...` served by another group's module: `mission/` may not import a service,
+# so the mission report (the executor's) is routed here, above every package.
+ALIASES = {("mission", "report"): "executor"}
 
 
 def entry_point(name: str) -> Callable[[list[str]], int] | None:
@@ -205,6 +210,8 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "run":
         return cmd_run(argv[1:])
+    if len(argv) >= 2 and (argv[0], argv[1]) in ALIASES:
+        argv = [ALIASES[(argv[0], argv[1])], *argv[1:]]
     if argv and argv[0] in GROUPS:
         return int(importlib.import_module(GROUPS[argv[0]][0]).main(argv[1:]) or 0)
     args = build_parser().parse_args(argv)

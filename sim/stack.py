@@ -62,6 +62,7 @@ class SimStack:
         extra_config: dict[str, str] | None = None,
         env: dict[str, str] | None = None,
         description: str = "heron-sim",
+        args: dict[str, list[str]] | None = None,
     ) -> None:
         self.scenario = scenario
         self.description = description
@@ -69,6 +70,7 @@ class SimStack:
         self.time_scale = time_scale
         self.camera = camera
         self.extra = extra_config or {}
+        self.args = {k: list(v) for k, v in (args or {}).items()}
         self.env = {"OMP_NUM_THREADS": "1", **(env or {})}
         self.vehicle = "s" + uuid.uuid4().hex[:9]
         self.ports = {k: free_port() for k in PORTS}
@@ -115,7 +117,10 @@ class SimStack:
         cfg = self._configs(base)
         args = ["--scenario", self.scenario] if self.scenario else []
         procs = [ProcessSpec(name="sim", run="sim", config=cfg["sim"], args=args)]
-        procs += [ProcessSpec(name=s, run=s, config=cfg[s]) for s in self.services]
+        procs += [
+            ProcessSpec(name=s, run=s, config=cfg[s], args=self.args.get(s, []))
+            for s in self.services
+        ]
         return Stack(
             stack=StackSection(
                 vehicle=self.vehicle,

@@ -497,3 +497,17 @@ def test_the_policy_key_may_be_a_relative_policy_path(done_mission: Mission) -> 
     statefile.save(d / "state.json", doc["state"], doc["policy_sha256"])
     with pytest.raises(ReportError, match="not a file name"):
         load_record(d)
+
+
+def test_asv_mission_report_is_the_same_command(done_mission: Mission, capsys: Any) -> None:
+    from asv_cli import main as asv_main
+
+    def mission_main(argv: list[str]) -> int:  # `asv mission report ...`
+        return asv_main(["mission", *argv])
+
+    d = done_mission.d
+    assert mission_main(["report", str(d), "--no-png", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["completed"] is True
+    assert (d / REPORT_JSON).exists() and not (d / REPORT_PNG).exists()
+    assert mission_main(["report", str(d / "missing")]) == 2
+    assert "refused" in capsys.readouterr().err

@@ -1,0 +1,302 @@
+"""The executor's acceptance missions (issue 19), as real processes on a real router.
+
+Simulator → vehicle (MAVLink) → executor → planner (Lateral BIT*; no map in this stack, so
+it follows the executor's global path unchecked) → controller (MPC) → vehicle → the
+simulated boat, on the example lake (``mission/examples/lake/lake.graph.json``) and its
+exact PCCTP policy, solved here. The test plays the operator only: it arms the boat, puts
+it in MANUAL and sends ``executor/command start``.
+
+* ``mission-open`` (sim/scenarios/mission-open.toml): the strait (stochastic edge 0, a
+  pinch) and the windy edges open; during the first attempt (the strait) the executor is
+  killed with SIGKILL: the supervisor restarts it, it resumes from its state file with the
+  attempt's timer elapsed time kept (``timer_left_s`` is not reset), and the mission goes
+  on.
+* ``mission-blocked``: the strait a shoal, so T1 behind it is unreachable; the timer runs
+  out, the boat comes back and the policy's blocked branch visits the rest.
+
+Each run must visit every reachable target, sample each exactly once (the sample log),
+return home, report (``asv mission report STATE_DIR``) the outcomes the simulator's world
+has, the branch cost this test computes itself from the policy file and a distance within
+15 % of it; the open run without a collision, the blocked one with contacts only while
+attempting the strait (the shoal is how the world says "blocked").
+
+Time scale ``ASV_MISSION_SCALE`` (default 6; the light stack takes ~1.2 cores at 8x on
+this 2-core machine). A mission is ~4.7 km at the walker's 0.8 m/s, so each run takes
+~15-20 wall minutes at 6x: these tests are marked ``mission`` and run with
+``make test-mission``, not ``make test``. Waits are on ``executor/state`` and
+``sim/truth`` with wall timeouts of 3x the mission's expected clock time; a failure says
+where the boat was and what health said.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+from support.helpers import run_asv, wait_for
+
+from common import clock
+from common.fileio import atomic_write_json
+from common.messages import (
+    ExecutorCommand,
+    ExecutorEvent,
+    ExecutorState,
+    Health,
+    SimTruth,
+    VehicleCommand,
+)
+from mission.graph import MissionGraph
+from mission.pcctp import solve
+from mission.policy import policy_document
+from sim.stack import SimStack
+
+pytestmark = pytest.mark.mission
+
+ROOT = Path(__file__).resolve().parents[2]
+GRAPH = ROOT / "mission/examples/lake/lake.graph.json"
+SCALE = float(os.environ.get("ASV_MISSION_SCALE", "6"))
+SERVICES = ("vehicle", "controller", "planner", "executor")
+STRAIT = 0  # stochastic edge 0: the pinch between the basins (T1 behind it)
+T1 = 1  # graph node of T1
+HOME_WITHIN_M = 8.0  # truth distance to the start at the end (GPS sigma 3 m at home)
+DISTANCE_TOL = 0.15
+MIN_SPEED = 0.45  # m/s the boat makes at least (for the timeouts only)
+KILL_AFTER_S = 20.0  # clock s into the strait's attempt before SIGKILL
+
+
+def branch_cost(policy: dict, letters: str) -> float:
+    """The policy's cost (m) of its branch under the edge outcomes ``letters``, walked here
+    from the policy file (action costs; an attempt adds the edge's length when open, its
+    blocked cost when blocked): the number the report must agree with."""
+    nodes = {n["id"]: n for n in policy["nodes"]}
+    edges = policy["graph"]["stochastic_edges"]
+    cost, nid = 0.0, policy["root"]
+    while nid is not None:
+        n = nodes[nid]
+        act = n["action"]
+        cost += act["cost"]
+        if act["kind"] == "home":
+            break
+        if act["kind"] == "attempt":
+            e = edges[act["edge_id"]]
+            blocked = letters[act["edge_id"]] == "U"
+            cost += e.get("blocked_cost", e["length"]) if blocked else e["length"]
+            nid = nodes[n["next"]]["blocked" if blocked else "traversable"]
+        else:
+            nid = n["next"]
+    return cost
+
+
+@dataclass
+class Mission:
+    """The test's side of the bus: executor state and events, sim/truth, health."""
+
+    bus: object
+    lock: threading.Lock = field(default_factory=threading.Lock)
+    states: list[tuple[int, ExecutorState]] = field(default_factory=list)  # (executor pid, msg)
+    events: list[ExecutorEvent] = field(default_factory=list)
+    truth: list[SimTruth] = field(default_factory=list)
+    health: dict[str, Health] = field(default_factory=dict)
+    contacts: list[tuple[str, float, float]] = field(default_factory=list)  # (phase, x, y)
+
+    def __post_init__(self) -> None:
+        b = self.bus
+        b.subscribe(ExecutorState.TOPIC, self._on_state, latest_only=False)  # type: ignore[attr-defined]
+        b.subscribe(ExecutorEvent.TOPIC, self._on_event, latest_only=False)  # type: ignore[attr-defined]
+        b.subscribe(SimTruth.TOPIC, self._on_truth, latest_only=False)  # type: ignore[attr-defined]
+        for s in ("sim", *SERVICES):
+            b.subscribe(f"health/{s}", lambda m, s=s: self._on_health(s, m), msg_type=Health)  # type: ignore[attr-defined]
+
+    def _on_state(self, m: ExecutorState) -> None:
+        with self.lock:
+            self.states.append((self.pid(), m))
+
+    def _on_event(self, m: ExecutorEvent) -> None:
+        with self.lock:
+            self.events.append(m)
+
+    def _on_truth(self, m: SimTruth) -> None:
+        with self.lock:
+            if self.truth and m.collisions > self.truth[-1].collisions:
+                phase = self.states[-1][1].phase if self.states else "-"
+                self.contacts.append((phase, m.x, m.y))
+            self.truth.append(m)
+
+    def _on_health(self, s: str, m: Health) -> None:
+        with self.lock:
+            self.health[s] = m
+
+    def pid(self) -> int:
+        h = self.health.get("executor")
+        return int(h.counters.get("pid", 0)) if h is not None else 0
+
+    def state(self) -> ExecutorState | None:
+        with self.lock:
+            return self.states[-1][1] if self.states else None
+
+    def command(self, op: str) -> bool:
+        r = self.bus.query(ExecutorCommand.TOPIC, ExecutorCommand(op=op), timeout=5.0)  # type: ignore[attr-defined]
+        return bool(r.ok)
+
+    def arm(self) -> None:
+        def ok(**kw) -> bool:  # noqa: ANN003
+            return self.bus.query(VehicleCommand.TOPIC, VehicleCommand(**kw), timeout=5.0).ok  # type: ignore[attr-defined]
+
+        assert wait_for(lambda: self.truth, 60.0), f"no sim/truth in 60 s; {self.said()}"
+        assert wait_for(lambda: ok(op="arm"), 60.0, step=0.5), f"could not arm; {self.said()}"
+        assert wait_for(lambda: ok(op="mode", mode="MANUAL"), 20.0, step=0.5), self.said()
+
+    def said(self) -> str:
+        with self.lock:
+            t = self.truth[-1] if self.truth else None
+            s = self.states[-1][1] if self.states else None
+            ev = [f"{e.kind}: {e.text}" for e in self.events[-6:]]
+            hs = {k: f"{v.status}: {v.message or '-'}" for k, v in self.health.items()}
+        where = (
+            "no sim/truth"
+            if t is None
+            else (f"boat at ({t.x:.0f}, {t.y:.0f}) v {t.v:.2f} collisions {t.collisions}")
+        )
+        st = (
+            "no executor/state"
+            if s is None
+            else (
+                f"phase {s.phase} node {s.policy_node} visited {s.visited} edges "
+                f"{''.join(s.edges)} timer {s.timer_left_s:.0f} s"
+            )
+        )
+        return f"{where}; {st}; last events {ev}; health {hs}"
+
+
+def solved_policy(tmp_path: Path) -> tuple[Path, dict]:
+    g = MissionGraph.load(GRAPH)
+    doc = policy_document(g, solve(g))
+    path = tmp_path / "lake.policy.json"
+    atomic_write_json(path, doc)
+    return path, doc
+
+
+def wall_timeout(doc: dict, letters: str) -> float:
+    """3x the mission's expected clock time (slowest speed, samples), in wall s."""
+    n_targets = len(doc["graph"]["targets"])
+    clock_s = branch_cost(doc, letters) / MIN_SPEED + n_targets * 120.0
+    return 3.0 * clock_s / SCALE + 120.0
+
+
+def fly(tmp_path: Path, scenario: str, kill_during_attempt: bool) -> tuple[Mission, dict, dict]:
+    """Run one mission; returns the recorder, the policy document and the report."""
+    policy, doc = solved_policy(tmp_path)
+    state_dir = tmp_path / "state"
+    world = "T" * 4 if scenario == "mission-open" else "UTTT"
+    with SimStack(
+        scenario,
+        services=SERVICES,
+        time_scale=SCALE,
+        args={"executor": ["--policy", str(policy), "--state-dir", str(state_dir)]},
+    ) as st:
+        m = Mission(st.client())
+        m.arm()
+        assert wait_for(lambda: m.command("start"), 60.0, step=0.5), m.said()
+        if kill_during_attempt:
+            kill_and_resume(m)
+        deadline = time.monotonic() + wall_timeout(doc, world)
+        while time.monotonic() < deadline:
+            s = m.state()
+            if s is not None and s.phase in ("done", "aborted"):
+                break
+            time.sleep(1.0)
+        s = m.state()
+        assert s is not None and s.phase == "done", f"mission not done; {m.said()}"
+        # The boat ends home (truth: the GPS is under trees there).
+        t = m.truth[-1]
+        home = doc["graph"]["xy"][doc["graph"]["start"]]
+        d_home = math.hypot(t.x - home[0], t.y - home[1])
+        assert d_home <= HOME_WITHIN_M, f"done {d_home:.1f} m from home; {m.said()}"
+    r = run_asv("mission", "report", str(state_dir), "--json", timeout=120.0)
+    assert r.returncode == 0, r.stderr[-2000:]
+    report = json.loads(r.stdout)
+    assert (state_dir / "report.md").exists() and (state_dir / "report.png").exists()
+    return m, doc, report
+
+
+def kill_and_resume(m: Mission) -> None:
+    """SIGKILL the executor KILL_AFTER_S into the strait's attempt; it must come back
+    (another pid) and resume the attempt with its timer's elapsed time kept."""
+    attempt_s = KILL_AFTER_S * 40 / SCALE + 600.0  # wall s to reach the strait
+    ok = wait_for(
+        lambda: (s := m.state()) is not None and s.phase == "attempting", attempt_s, step=0.2
+    )
+    assert ok, f"no attempt; {m.said()}"
+    limit = m.state().timer_left_s  # type: ignore[union-attr]
+    ok = wait_for(lambda: m.state().timer_left_s <= limit - KILL_AFTER_S, 300.0, step=0.1)  # type: ignore[union-attr]
+    assert ok, f"attempt timer not running; {m.said()}"
+    with m.lock:
+        pid, before = m.states[-1]
+        n_before = len(m.states)
+    t_before = clock.now()
+    assert pid > 0 and before.phase == "attempting", m.said()
+    os.kill(pid, signal.SIGKILL)
+    ok = wait_for(lambda: any(p not in (0, pid) for p, _ in m.states[n_before:]), 120.0)
+    assert ok, f"the executor did not come back after SIGKILL; {m.said()}"
+    with m.lock:
+        after = next(s for p, s in m.states[n_before:] if p not in (0, pid))
+    t_after = clock.now()
+    assert after.phase == "attempting" and after.policy_node == before.policy_node, (
+        f"resumed in {after.phase} at {after.policy_node}, killed in {before.phase} at "
+        f"{before.policy_node}"
+    )
+    # Elapsed time kept: not reset to the limit; the downtime counts (the boat went on).
+    assert after.timer_left_s <= before.timer_left_s + 0.5, (before, after)
+    assert after.timer_left_s >= before.timer_left_s - (t_after - t_before) - 2.0, (
+        before,
+        after,
+    )
+    assert any(e.kind == "resumed" for e in m.events), [e.kind for e in m.events]
+
+
+def check_report(m: Mission, doc: dict, report: dict, world: str) -> None:
+    g = doc["graph"]
+    targets = set(g["targets"])
+    reachable = targets if world[STRAIT] == "T" else targets - {T1}
+    assert report["completed"] is True, report["status"]
+    assert set(report["targets_sampled"]) == reachable, report["targets_sampled"]
+    assert set(report["targets_reachable"]) == reachable
+    # Each sampled exactly once: the sample log itself.
+    ids = [s["target_id"] for s in report["samples"]]
+    assert sorted(ids) == sorted(reachable), ids
+    # Every outcome decided is the world's; the strait always decided.
+    final = m.state()
+    assert final is not None
+    letters = "".join(final.edges)
+    assert letters[STRAIT] == world[STRAIT], letters
+    for e, (got, truth) in enumerate(zip(letters, world, strict=True)):
+        assert got in ("A", truth), f"edge {e}: {got}, the world's {truth}"
+    # The branch and the distance agree with the policy.
+    branch = branch_cost(doc, letters)
+    assert report["branch_cost_m"] == pytest.approx(branch, rel=1e-9)
+    dist = report["distance_m"]
+    assert dist is not None and abs(dist / branch - 1.0) <= DISTANCE_TOL, (
+        f"distance {dist:.0f} m vs the branch's {branch:.0f} m"
+    )
+
+
+def test_mission_strait_open_with_the_executor_killed_during_an_attempt(
+    tmp_path: Path,
+) -> None:
+    m, doc, report = fly(tmp_path, "mission-open", kill_during_attempt=True)
+    check_report(m, doc, report, "TTTT")
+    assert m.contacts == [], m.contacts
+
+
+def test_mission_strait_blocked(tmp_path: Path) -> None:
+    m, doc, report = fly(tmp_path, "mission-blocked", kill_during_attempt=False)
+    check_report(m, doc, report, "UTTT")
+    # Contacts only with the shoal, i.e. while attempting the strait.
+    assert all(phase == "attempting" for phase, _, _ in m.contacts), m.contacts
