@@ -53,8 +53,9 @@
 * ``sim/truth`` (optional, a simulator's): a rise of its ``collisions`` count is a
   ``collision`` event ``data {collisions, new, x, y}`` (the first message is the baseline).
 * Onboard replan (:mod:`.replan`): on a route leg (phase ``moving`` or ``returning``, not
-  paused, not the way home of an abort, a fix within ``fix_timeout_s``) the boat's arc
-  length along the current path (its projection, m) must grow by more than
+  paused, not the way home of an abort, a fix within ``fix_timeout_s``) the boat's
+  progress on the current path (the arc length of its projection minus its distance off
+  the path, m: coming back to a leg's start from a blocked attempt counts) must grow by more than
   ``replan_no_progress_m`` (2 m) within every ``replan_after_s`` (120 clock s; the watch
   restarts with each new path, resume and fix outage), else the deterministic edge of the
   leg's route hop the boat is on is taken as blocked: ``replan_state`` → ``replan`` (the new
@@ -929,8 +930,9 @@ class ExecutorNode(Service):
     def _watch_progress(self, t: float) -> None:
         """The onboard replan's trigger at clock ``t`` (s): on a route leg (phase moving or
         returning, not paused, not aborting, a fix within ``fix_timeout_s``) the boat's
-        along-route arc length must grow by more than ``replan_no_progress_m`` every
-        ``replan_after_s``, else :meth:`_replan_stalled`."""
+        along-route progress (its arc length along the path minus its distance off it, m)
+        must grow by more than ``replan_no_progress_m`` every ``replan_after_s``, else
+        :meth:`_replan_stalled`."""
         m, cfg, cur, pos = self.mission, self.cfg, self._current, self._position()
         if m is None or cur is None or pos is None:
             self._prog_key = None
@@ -948,12 +950,16 @@ class ExecutorNode(Service):
             self._prog_key = None  # the watch starts again once it applies
             return
         key = (m.policy_path, w.node_id, w.leg, cur.action_id)
-        s = project(cur.points, pos)[2]
+        _, q, s = project(cur.points, pos)
+        # Progress: arc length minus the distance off the path, so a boat still coming to
+        # the leg's start (back from a blocked attempt: the leg starts at the edge's near
+        # end) progresses as that distance shrinks.
+        prog = s - math.hypot(float(pos[0]) - q[0], float(pos[1]) - q[1])
         if key != self._prog_key:
-            self._prog_key, self._prog_s, self._prog_t = key, s, t
+            self._prog_key, self._prog_s, self._prog_t = key, prog, t
             return
-        if s > self._prog_s + cfg.replan_no_progress_m:
-            self._prog_s, self._prog_t = s, t
+        if prog > self._prog_s + cfg.replan_no_progress_m:
+            self._prog_s, self._prog_t = prog, t
             return
         if t - self._prog_t < cfg.replan_after_s:
             return

@@ -57,8 +57,6 @@ from mission.pcctp import solve
 from mission.policy import policy_document
 from sim.stack import SimStack
 
-pytestmark = pytest.mark.mission
-
 ROOT = Path(__file__).resolve().parents[2]
 GRAPH = ROOT / "mission/examples/lake/lake.graph.json"
 SCALE = float(os.environ.get("ASV_MISSION_SCALE", "6"))
@@ -69,6 +67,9 @@ HOME_WITHIN_M = 8.0  # truth distance to the start at the end (GPS sigma 3 m at 
 DISTANCE_TOL = 0.15
 MIN_SPEED = 0.45  # m/s the boat makes at least (for the timeouts only)
 KILL_AFTER_S = 20.0  # clock s into the strait's attempt before SIGKILL
+
+# The whole mission's budget (wall s): past wall_timeout() of the longer branch, ~4.7 km.
+pytestmark = [pytest.mark.mission, pytest.mark.timeout(int(3 * 12000 / SCALE) + 900)]
 
 
 def branch_cost(policy: dict, letters: str) -> float:

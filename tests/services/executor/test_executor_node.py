@@ -706,6 +706,27 @@ def test_no_replan_while_paused_or_while_progressing(make) -> None:  # noqa: ANN
     assert rig.node.mission is not old
 
 
+def test_coming_back_to_the_leg_from_off_the_path_is_progress_not_a_stall(
+    make,  # noqa: ANN001
+) -> None:
+    # Found in the blocked mission (tests/integration/test_mission.py): after a timed-out
+    # attempt the leg starts at the edge's near end, 100 m behind the boat; its projection
+    # stays at the path's start all the way back. Here: the first leg dock -> T1 (east),
+    # the boat 50 m west of the dock coming back at 1 m/s.
+    rig = make(replan_after_s=30.0)
+    assert rig.cmd("start").ok
+    old = rig.node.mission
+    t = T0 + 1.0
+    for i in range(46):  # 45 s, from (-50, 0) to (-5, 0): s = 0 throughout
+        t = T0 + 1.0 + i
+        rig.odom(-50.0 + i, 0.0, t, v=1.0)
+        rig.step(t)
+    assert rig.node.mission is old and "replan" not in rig.kinds()
+    # stopped there, off the path: a stall all the same
+    stall(rig, -5.0, 0.0, t + 1.0, t + 31.0)
+    assert rig.node.mission is not old and "replan" in rig.kinds()
+
+
 def test_a_refused_replan_is_an_event_and_the_boat_keeps_its_command(
     make,  # noqa: ANN001
     monkeypatch: pytest.MonkeyPatch,
