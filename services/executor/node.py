@@ -27,7 +27,7 @@
   fired): the walker goes on unconfirmed after its confirmation timeout.
 * Persistence: after every walker call that changed its ``revision`` the state
   ``{policy_path, policy_original, walker: Walker.snapshot(t), sample_log, distance_m,
-  saved_t}`` is written
+  saved_t, time_scale}`` (``ASV_TIME_SCALE``: the report's wall durations) is written
   atomically to ``<state-dir>/state.json`` (:mod:`.statefile`, with the policy file's
   SHA-256). A node started on a state dir holding a state for the same policy resumes it
   (``Walker.restore``; an interrupted attempt keeps its elapsed time) and re-publishes the
@@ -511,6 +511,7 @@ class ExecutorNode(Service):
             "sample_log": m.samples.path.name,
             "distance_m": self._distance,
             "saved_t": t,
+            "time_scale": clock.scale(),
         }
         try:
             statefile.save(m.state_file, state, m.sha256)

@@ -18,7 +18,10 @@ Each run must visit every reachable target, sample each exactly once (the sample
 return home, report (``asv mission report STATE_DIR``) the outcomes the simulator's world
 has, the branch cost this test computes itself from the policy file and a distance within
 15 % of it; the open run without a collision, the blocked one with contacts only while
-attempting the strait (the shoal is how the world says "blocked").
+attempting the strait (the shoal is how the world says "blocked"). "Home" is the boat at
+rest within 12 m of the start within 120 clock s of "done": the executor declares arrival
+on its filtered fix (the launch point is under trees, GPS sigma 3 m) and holds station
+there, so where the boat rests is off by that fix's error (4 sigma).
 
 Time scale ``ASV_MISSION_SCALE`` (default 6; the light stack takes ~1.2 cores at 8x on
 this 2-core machine). A mission is ~4.7 km at the walker's 0.8 m/s, so each run takes
@@ -63,7 +66,8 @@ SCALE = float(os.environ.get("ASV_MISSION_SCALE", "6"))
 SERVICES = ("vehicle", "controller", "planner", "executor")
 STRAIT = 0  # stochastic edge 0: the pinch between the basins (T1 behind it)
 T1 = 1  # graph node of T1
-HOME_WITHIN_M = 8.0  # truth distance to the start at the end (GPS sigma 3 m at home)
+HOME_WITHIN_M = 12.0  # truth distance to the start at the end (GPS sigma 3 m at home)
+SETTLE_S = 120.0  # clock s after "done" for the boat to come to rest on its hold
 DISTANCE_TOL = 0.15
 MIN_SPEED = 0.45  # m/s the boat makes at least (for the timeouts only)
 KILL_AFTER_S = 20.0  # clock s into the strait's attempt before SIGKILL
@@ -215,11 +219,15 @@ def fly(tmp_path: Path, scenario: str, kill_during_attempt: bool) -> tuple[Missi
             time.sleep(1.0)
         s = m.state()
         assert s is not None and s.phase == "done", f"mission not done; {m.said()}"
-        # The boat ends home (truth: the GPS is under trees there).
-        t = m.truth[-1]
+        # The boat ends home, held there (truth; the GPS is under trees there: its error,
+        # sigma 3 m, is where the boat is held, so HOME_WITHIN_M is 4 sigma).
         home = doc["graph"]["xy"][doc["graph"]["start"]]
-        d_home = math.hypot(t.x - home[0], t.y - home[1])
-        assert d_home <= HOME_WITHIN_M, f"done {d_home:.1f} m from home; {m.said()}"
+
+        def at_home() -> bool:
+            t = m.truth[-1]
+            return abs(t.v) < 0.2 and math.hypot(t.x - home[0], t.y - home[1]) <= HOME_WITHIN_M
+
+        assert wait_for(at_home, SETTLE_S / SCALE + 30.0, step=0.2), f"not home; {m.said()}"
     r = run_asv("mission", "report", str(state_dir), "--json", timeout=120.0)
     assert r.returncode == 0, r.stderr[-2000:]
     report = json.loads(r.stdout)
@@ -267,6 +275,7 @@ def check_report(m: Mission, doc: dict, report: dict, world: str) -> None:
     targets = set(g["targets"])
     reachable = targets if world[STRAIT] == "T" else targets - {T1}
     assert report["completed"] is True, report["status"]
+    assert report["time_scale"] == SCALE  # the executor's clock, in its state file
     assert set(report["targets_sampled"]) == reachable, report["targets_sampled"]
     assert set(report["targets_reachable"]) == reachable
     # Each sampled exactly once: the sample log itself.
