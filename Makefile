@@ -32,11 +32,15 @@ test-stress: $(STAMP)
 test-loop: $(STAMP)
 	$(PY) -m pytest -q -m closed_loop
 
-# The executor's acceptance missions on the example lake (tests marked mission; ~35 min
-# at ASV_MISSION_SCALE=6, the default): strait open (with a SIGKILL of the executor) and
-# blocked. Out of `make test` for their length.
+# The executor's acceptance missions on the example lake (tests marked mission): strait
+# open (with a SIGKILL of the executor) and blocked, side by side at ASV_MISSION_SCALE=4
+# (the default; ~35 min, the longer one). Out of `make test` for their length.
 test-mission: $(STAMP)
-	$(PY) -m pytest -q -m mission
+	@$(PY) -m pytest -q -m mission -k open & open=$$!; \
+	$(PY) -m pytest -q -m mission -k blocked; blocked=$$?; \
+	wait $$open; open=$$?; \
+	echo "test-mission: open exit $$open, blocked exit $$blocked"; \
+	test $$open -eq 0 -a $$blocked -eq 0
 
 bench: $(STAMP)
 	@for b in bench/*.py; do echo "== $$b" >&2; $(PY) $$b || exit 1; done

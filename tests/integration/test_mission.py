@@ -25,11 +25,12 @@ executor declares arrival on its filtered fix (the launch point is under trees, 
 sigma 3 m) and holds station there, so where the boat rests is off by that fix's error
 (4 sigma).
 
-Time scale ``ASV_MISSION_SCALE`` (default 6; the light stack takes ~1.2 cores at 8x on
-this 2-core machine). A mission is ~4.7 km at the walker's 0.8 m/s, so each run takes
-~15-20 wall minutes at 6x: these tests are marked ``mission`` and run with
-``make test-mission``, not ``make test``. Waits are on ``executor/state`` and
-``sim/truth`` with wall timeouts of 3x the mission's expected clock time; a failure says
+Time scale ``ASV_MISSION_SCALE`` (default 4: the light stack takes ~0.6 cores at 4x, so
+the two runs fit side by side on a 2-core machine, as ``make test-mission`` runs them).
+A mission is 3.9-5.2 km at the ~0.6 m/s the boat makes of the walker's 0.8, 1.8-2.2
+clock hours: ~27 and ~33 wall minutes at 4x. These tests are marked ``mission``, out of
+``make test``. Waits are on ``executor/state`` and ``sim/truth`` with wall timeouts of
+3x the mission's expected clock time; a failure says
 where the boat was and what health said.
 """
 
@@ -65,7 +66,7 @@ from sim.stack import SimStack
 
 ROOT = Path(__file__).resolve().parents[2]
 GRAPH = ROOT / "mission/examples/lake/lake.graph.json"
-SCALE = float(os.environ.get("ASV_MISSION_SCALE", "6"))
+SCALE = float(os.environ.get("ASV_MISSION_SCALE", "4"))
 SERVICES = ("vehicle", "controller", "planner", "executor")
 STRAIT = 0  # stochastic edge 0: the pinch between the basins (T1 behind it)
 STRAIT_NODES = (6, 7)  # its ends, P1a and P1b (a straight edge)
