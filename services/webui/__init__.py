@@ -1,0 +1,1 @@
+"""The web dashboard: live mission view on offline map tiles (issue 20)."""
