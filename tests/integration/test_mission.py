@@ -41,13 +41,13 @@ import math
 import os
 import signal
 import threading
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pytest
 from support.helpers import run_asv, wait_for
+from support.polyline import dist_and_progress
 
 from common import clock
 from common.fileio import atomic_write_json
@@ -116,6 +116,7 @@ class Mission:
     truth: list[SimTruth] = field(default_factory=list)
     health: dict[str, Health] = field(default_factory=dict)
     contacts: list[tuple[str, float, float]] = field(default_factory=list)  # (phase, x, y)
+    ended: threading.Event = field(default_factory=threading.Event)  # phase done / aborted
 
     def __post_init__(self) -> None:
         b = self.bus
@@ -128,6 +129,8 @@ class Mission:
     def _on_state(self, m: ExecutorState) -> None:
         with self.lock:
             self.states.append((self.pid(), m))
+        if m.phase in ("done", "aborted"):
+            self.ended.set()
 
     def _on_event(self, m: ExecutorEvent) -> None:
         with self.lock:
@@ -217,12 +220,7 @@ def fly(tmp_path: Path, scenario: str, kill_during_attempt: bool) -> tuple[Missi
         assert wait_for(lambda: m.command("start"), 60.0, step=0.5), m.said()
         if kill_during_attempt:
             kill_and_resume(m)
-        deadline = time.monotonic() + wall_timeout(doc, world)
-        while time.monotonic() < deadline:
-            s = m.state()
-            if s is not None and s.phase in ("done", "aborted"):
-                break
-            time.sleep(1.0)
+        m.ended.wait(wall_timeout(doc, world))
         s = m.state()
         assert s is not None and s.phase == "done", f"mission not done; {m.said()}"
         # The boat ends home, held there (truth; the GPS is under trees there: its error,
@@ -318,13 +316,6 @@ def test_mission_strait_blocked(tmp_path: Path) -> None:
     # "blocked"), and its narrow channel on the way out and back.
     u, v = (np.asarray(doc["graph"]["xy"][i], float) for i in STRAIT_NODES)
     for _phase, x, y in m.contacts:
-        off = seg_dist(np.array([x, y]), u, v)
+        off = dist_and_progress(np.array([u, v]), np.array([x, y]))[0]
         assert off <= STRAIT_WITHIN_M, f"contact at ({x:.0f}, {y:.0f}), {off:.0f} m off the strait"
     assert any(phase == "attempting" for phase, _, _ in m.contacts), "the shoal was not met"
-
-
-def seg_dist(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
-    """Distance (m) from ``p`` to the segment a-b."""
-    ab = b - a
-    u = float(np.clip(np.dot(p - a, ab) / np.dot(ab, ab), 0.0, 1.0))
-    return float(np.hypot(*(p - (a + u * ab))))

@@ -34,6 +34,11 @@ from services.webui.store import (
 )
 
 
+def set_origin(s: DashboardStore, t: float, lat0: float = 43.0) -> None:
+    """A ``mission/origin`` (lat0 deg, lon0 -79) stamped and received at ``t``."""
+    s.update("mission/origin", MissionOrigin(stamp=t, lat0=lat0, lon0=-79.0, alt0=0.0), t)
+
+
 def odom(x: float, y: float, stamp: float = 0.0, yaw: float = 0.0) -> Odom:
     return Odom(
         stamp=stamp, lat=43.0, lon=-79.0, x=x, y=y, yaw=yaw, v=1.0, omega=0.0,
@@ -94,12 +99,12 @@ def test_track_is_bounded_and_keeps_the_newest_points() -> None:
 
 def test_a_new_mission_origin_clears_the_track_but_its_republish_changes_nothing() -> None:
     s = DashboardStore()
-    s.update("mission/origin", MissionOrigin(stamp=0.0, lat0=43.0, lon0=-79.0, alt0=0.0), 0.0)
+    set_origin(s, 0.0)
     s.update("nav/odom", odom(5.0, 5.0), now=0.0)
     rev = s.revision
-    s.update("mission/origin", MissionOrigin(stamp=1.0, lat0=43.0, lon0=-79.0, alt0=0.0), 1.0)
+    set_origin(s, 1.0)
     assert s.revision == rev and s.track() == [[5.0, 5.0]]
-    s.update("mission/origin", MissionOrigin(stamp=2.0, lat0=44.0, lon0=-79.0, alt0=0.0), 2.0)
+    set_origin(s, 2.0, 44.0)
     assert s.revision > rev and s.track() == []
     assert s.snapshot(2.0)["origin"]["lat0"] == 44.0
 
@@ -202,7 +207,7 @@ def test_tick_bumps_the_revision_only_when_the_stale_set_changes() -> None:
 
 
 def _fill(s: DashboardStore, now: float = 0.0) -> None:
-    s.update("mission/origin", MissionOrigin(stamp=now, lat0=43.0, lon0=-79.0, alt0=0.0), now)
+    set_origin(s, now)
     s.update("nav/odom", odom(1.0, 2.0, stamp=now), now)
     s.update(
         "vehicle/status",
@@ -335,10 +340,10 @@ def test_changes_since_falls_back_to_full_when_events_were_evicted() -> None:
 
 def test_changes_since_sends_the_whole_track_after_a_reset() -> None:
     s = DashboardStore()
-    s.update("mission/origin", MissionOrigin(stamp=0.0, lat0=43.0, lon0=-79.0, alt0=0.0), 0.0)
+    set_origin(s, 0.0)
     s.update("nav/odom", odom(1.0, 1.0), now=0.0)
     rev = s.revision
-    s.update("mission/origin", MissionOrigin(stamp=1.0, lat0=45.0, lon0=-79.0, alt0=0.0), 1.0)
+    set_origin(s, 1.0, 45.0)
     s.update("nav/odom", odom(2.0, 2.0), now=1.0)
     d = s.changes_since(rev, now=1.0)
     assert d is not None and d["track"] == [[2.0, 2.0]] and "track_append" not in d
