@@ -74,8 +74,11 @@ def test_nodes_share_a_memory_bus(memory_bus: Bus) -> None:
     node = Echo(memory_bus, EchoConfig(echo=EchoParams(gain=3.0)))
     node.start()
     try:
-        assert wait_for(lambda: beats, timeout=3)
-        assert beats[0].status == "degraded" and "odom" in beats[0].message
+        # Degraded without odometry. The first heartbeat may come before the node's first
+        # step has set that status (a loaded machine), so wait for it rather than take beat 0.
+        assert wait_for(
+            lambda: any(b.status == "degraded" and "odom" in b.message for b in beats), timeout=5
+        ), [(b.status, b.message) for b in beats]
         memory_bus.publish("nav/odom", odom(2.0))
         assert wait_for(lambda: cmds, timeout=3)
         assert cmds[-1].v == pytest.approx(6.0)
