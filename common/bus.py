@@ -285,6 +285,87 @@ class Subscription:
             self._thread.join(timeout=2.0)
 
 
+class FleetSubscription(Subscription):
+    """A typed subscription to one topic of *every* vehicle: ``asv/*/<topic>``.
+
+    ``callback(vehicle, suffix, msg)`` per sample, on the worker thread. ``latest_only``
+    (the sensor topics' default) keeps the latest undelivered sample per key (per vehicle
+    and topic), so one boat's camera stream never supersedes another's; other topics queue
+    in arrival order. Nothing goes into the bus's ``latest`` cache (that is its own
+    vehicle's)."""
+
+    def __init__(
+        self,
+        bus: Bus,
+        topic: str,
+        callback: Callable[[str, str, Any], None],
+        msg_type: type[Message] | None,
+        latest_only: bool | None,
+    ) -> None:
+        self._keyed: collections.OrderedDict[str, tuple[str, str, bytes]] = (
+            collections.OrderedDict()
+        )
+        self._queue: collections.deque[tuple[str, str, bytes]] = collections.deque()
+        super().__init__(bus, topic, callback, msg_type, latest_only)
+        self._latest_only = self._pending.maxlen == 1
+
+    def _declare(self, session: zenoh.Session) -> None:
+        if not self._closed:
+            self._sub = session.declare_subscriber(f"{ROOT}/*/{self.topic}", self._on_sample)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        try:
+            key = str(sample.key_expr)
+            _root, vehicle, suffix = key.split("/", 2)
+            item = (vehicle, suffix, sample.payload.to_bytes())
+        except Exception as e:  # noqa: BLE001 - nothing may raise into Zenoh's thread
+            self.stats.dropped_bad += 1
+            _badlog.warn(f"*/{self.topic}", f"unreadable sample: {e!r}")
+            return
+        with self._cv:
+            if self._latest_only:
+                if key in self._keyed:
+                    self.stats.superseded += 1
+                    self._keyed.move_to_end(key)
+                self._keyed[key] = item
+            else:
+                self._queue.append(item)
+            self._cv.notify()
+
+    def _decode_fleet(self, vehicle: str, suffix: str, payload: bytes) -> Any:
+        try:
+            mtype = self._type or messages.type_for_topic(suffix)
+            if mtype is None:
+                raise DecodeError("<topic>", f"no message type for key {suffix!r}")
+            msg = mtype.decode(payload)
+        except MessageError as e:
+            self.stats.dropped_bad += 1
+            _badlog.warn(f"{vehicle}/{suffix}", f"dropped bad payload: {e}")
+            return None
+        self.stats.received += 1
+        return msg
+
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                while not self._keyed and not self._queue and not self._closed:
+                    self._cv.wait()
+                if self._closed:
+                    return
+                batch = list(self._queue) + list(self._keyed.values())
+                self._queue.clear()
+                self._keyed.clear()
+            for vehicle, suffix, payload in batch:
+                msg = self._decode_fleet(vehicle, suffix, payload)
+                if msg is None or self._closed:
+                    continue
+                try:
+                    self._cb(vehicle, suffix, msg)
+                except Exception:  # noqa: BLE001 - a callback bug must not kill the subscription
+                    self.stats.callback_errors += 1
+                    log.exception("callback for %s/%s raised", vehicle, suffix)
+
+
 def _short(e: BaseException) -> str:
     """The first line of a Zenoh error, without its source location."""
     text = str(e).splitlines()[0] if str(e) else type(e).__name__
@@ -532,6 +613,25 @@ class Bus:
         self._subs.append(sub)
         return sub
 
+    def subscribe_fleet(
+        self,
+        topic: str,
+        callback: Callable[[str, str, Any], None],
+        msg_type: type[M] | None = None,
+        *,
+        latest_only: bool | None = None,
+    ) -> FleetSubscription:
+        """Typed subscription to ``topic`` of every vehicle (``asv/*/<topic>``; ``topic``
+        may contain ``*``): ``callback(vehicle, suffix, msg)``. See :class:`FleetSubscription`."""
+        self._check_open()
+        if msg_type is None and "*" not in topic:
+            msg_type = messages.type_for_topic(topic)
+            if msg_type is None:
+                raise BusError(f"no message type registered for {topic!r}; pass msg_type")
+        sub = FleetSubscription(self, topic, callback, msg_type, latest_only)
+        self._subs.append(sub)
+        return sub
+
     def subscribe_raw(self, topic: str, callback: Callable[[str, bytes], None]) -> Subscription:
         """Undecoded subscription: ``callback(topic, payload_bytes)`` (for tools)."""
         self._check_open()
@@ -588,8 +688,11 @@ class Bus:
 
         self._when_open(declare)
 
-    def query(self, topic: str, request: Message, timeout: float = 2.0) -> Reply:
-        """Send ``request`` to the queryable on ``topic``; the first reply, or an error Reply."""
+    def query(
+        self, topic: str, request: Message, timeout: float = 2.0, vehicle: str | None = None
+    ) -> Reply:
+        """Send ``request`` to the queryable on ``topic`` (of ``vehicle``, default this bus's
+        own); the first reply, or an error Reply."""
         self._check_open()
         expected = messages.type_for_topic(topic)
         if expected is not None and not isinstance(request, expected):
@@ -599,8 +702,11 @@ class Bus:
             self._count(topic, "unconnected")
             return Reply(ok=False, error=f"no reply on {topic}: {self.link_text()}")
         self._count(topic, "published")
+        if vehicle is not None and (not vehicle or any(c in vehicle for c in "/*$?# ")):
+            raise BusError(f"vehicle id {vehicle!r} must be one non-empty key segment")
+        key = self.key(topic) if vehicle in (None, self.vehicle) else f"{ROOT}/{vehicle}/{topic}"
         replies = session.get(
-            self.key(topic),
+            key,
             payload=request.encode(),
             timeout=timeout,
             congestion_control=zenoh.CongestionControl.BLOCK,

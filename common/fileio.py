@@ -18,10 +18,13 @@ from typing import Any
 
 
 @contextlib.contextmanager
-def atomic_target(path: str | Path, suffix: str = ".tmp") -> Iterator[Path]:
+def atomic_target(
+    path: str | Path, suffix: str = ".tmp", mode: int | None = None
+) -> Iterator[Path]:
     """Yield a temporary path beside ``path`` for a writer (rasterio, matplotlib, ...) to
-    fill; on success it is fsync'ed, given the umask's permissions and renamed over
-    ``path``; on any error it is removed and ``path`` is left as it was."""
+    fill; on success it is fsync'ed, given the umask's permissions (or ``mode``, e.g. 0o600
+    for a secret: the temporary file is created 0600, so it is never readable by others)
+    and renamed over ``path``; on any error it is removed and ``path`` is left as it was."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp_name = tempfile.mkstemp(prefix=f".{p.name}.", suffix=suffix, dir=p.parent)
@@ -31,9 +34,11 @@ def atomic_target(path: str | Path, suffix: str = ".tmp") -> Iterator[Path]:
         yield tmp
         with tmp.open("rb") as f:
             os.fsync(f.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
+        if mode is None:
+            umask = os.umask(0)
+            os.umask(umask)
+            mode = 0o666 & ~umask
+        os.chmod(tmp, mode)
         os.replace(tmp, p)
     except BaseException:
         tmp.unlink(missing_ok=True)
@@ -54,16 +59,17 @@ def fsync_dir(folder: Path) -> None:
         os.close(dfd)
 
 
-def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` atomically; returns the path."""
-    with atomic_target(path) as tmp:
+def atomic_write_bytes(path: str | Path, data: bytes, mode: int | None = None) -> Path:
+    """Write ``data`` to ``path`` atomically (permissions ``mode``, default the umask's);
+    returns the path."""
+    with atomic_target(path, mode=mode) as tmp:
         tmp.write_bytes(data)
     return Path(path)
 
 
-def atomic_write_text(path: str | Path, text: str) -> Path:
-    """Write UTF-8 ``text`` to ``path`` atomically."""
-    return atomic_write_bytes(path, text.encode("utf-8"))
+def atomic_write_text(path: str | Path, text: str, mode: int | None = None) -> Path:
+    """Write UTF-8 ``text`` to ``path`` atomically (permissions as ``atomic_write_bytes``)."""
+    return atomic_write_bytes(path, text.encode("utf-8"), mode=mode)
 
 
 def atomic_write_json(path: str | Path, obj: Any, indent: int | None = 1) -> Path:
@@ -77,3 +83,10 @@ def read_if_exists(path: str | Path) -> bytes | None:
         return Path(path).read_bytes()
     except FileNotFoundError:
         return None
+
+
+def state_dir(service: str) -> Path:
+    """A service's default state folder: ``$XDG_STATE_HOME/asv-nav/<service>``
+    (``~/.local/state/asv-nav/<service>`` without the variable)."""
+    base = os.environ.get("XDG_STATE_HOME") or str(Path("~/.local/state").expanduser())
+    return Path(base) / "asv-nav" / service

@@ -196,10 +196,21 @@ class Service:
         self._declared("serves", topic)
         self.bus.serve(topic, handler, **kw)
 
-    def query(self, topic: str, request: Message, timeout: float = 2.0) -> Reply:
-        """Query a declared queryable (``Bus.query``)."""
+    def query(
+        self, topic: str, request: Message, timeout: float = 2.0, vehicle: str | None = None
+    ) -> Reply:
+        """Query a declared queryable (``Bus.query``; another ``vehicle``'s with its id)."""
         self._declared("calls", topic)
-        return self.bus.query(topic, request, timeout=timeout)
+        return self.bus.query(topic, request, timeout=timeout, vehicle=vehicle)
+
+    def subscribe_fleet(
+        self, topic: str, callback: Callable[[str, str, Any], None], **kw: Any
+    ) -> Subscription:
+        """A declared input of every vehicle (``Bus.subscribe_fleet``: ``asv/*/<topic>``)."""
+        self._declared("inputs", topic)
+        sub = self.bus.subscribe_fleet(topic, callback, **kw)
+        self._subs.append(sub)
+        return sub
 
     def timer(self, hz: float, fn: Callable[[], None], name: str = "", main: bool = False) -> Timer:
         """A timer at ``hz`` clock-Hz; the first (or ``main=True``) one is reported in health."""

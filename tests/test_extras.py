@@ -76,6 +76,6 @@ def test_every_declared_dependency_is_imported_somewhere() -> None:
     runtime = {_name(r) for k, v in extras.items() if k not in ("test", "all") for r in v}
     runtime |= {_name(r) for r in PYPROJECT["dependencies"]}
     # onnx: torch.onnx.export loads it (asv perception export); onnxruntime: the export's
-    # check; ompl, fastapi, uvicorn: the planner and webui of the required stack (to come).
-    unused = sorted(runtime - used - {"onnx", "onnxruntime", "ompl", "fastapi", "uvicorn"})
+    # check; websockets: uvicorn's WebSocket protocol (ws="websockets" in the webui).
+    unused = sorted(runtime - used - {"onnx", "onnxruntime", "websockets"})
     assert not unused, f"declared but never imported: {unused}"

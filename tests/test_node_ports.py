@@ -111,7 +111,13 @@ def _constant(module: object, node: ast.expr) -> str | None:
     return value if isinstance(value, str) else None
 
 
-WIRING = {"subscribe": "inputs", "publish": "outputs", "serve": "serves", "query": "calls"}
+WIRING = {
+    "subscribe": "inputs",
+    "subscribe_fleet": "inputs",
+    "publish": "outputs",
+    "serve": "serves",
+    "query": "calls",
+}
 
 
 def wired_in_source(node: type[Service]) -> dict[str, set[str]]:
@@ -136,7 +142,7 @@ def test_node_module_wires_exactly_what_it_declares(node: type[Service]) -> None
     wired = wired_in_source(node)
     ports = node.ports()
     for kind, keys in wired.items():
-        declared = {k for k in ports[kind] if not k.startswith("health/")}
+        declared = {k for k in ports[kind] if k != f"health/{node.name}"}  # the runtime's
         assert keys == declared, (
             f"{node.name} {kind}: wires {sorted(keys)}, declares {sorted(declared)}"
         )

@@ -112,6 +112,7 @@ import numpy as np
 
 from common import clock
 from common.config import ConfigError, load, require_positive
+from common.fileio import state_dir
 from common.geo import Origin, geodetic_to_enu
 from common.messages import (
     ExecutorCommand,
@@ -158,8 +159,7 @@ TRACK_PERIOD_S = 1.0
 
 def default_state_dir() -> Path:
     """``$XDG_STATE_HOME/asv-nav/executor`` (``~/.local/state/asv-nav/executor``)."""
-    base = os.environ.get("XDG_STATE_HOME") or str(Path("~/.local/state").expanduser())
-    return Path(base) / "asv-nav" / "executor"
+    return state_dir("executor")
 
 
 @dataclass

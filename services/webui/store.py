@@ -178,6 +178,10 @@ class DashboardStore:
             "sim/truth": (SimTruth, self._latest_as("truth")),
         }
 
+    def topics(self) -> dict[str, type[Message]]:
+        """The key suffixes the store shows → their message types (``health/*`` besides)."""
+        return {t: cls for t, (cls, _handler) in self._handlers.items()}
+
     # ----------------------------------------------------------------- input
 
     def update(self, topic: str, msg: Any, now: float) -> None:
@@ -310,6 +314,11 @@ class DashboardStore:
         first = self._events[0]["seq"]
         start = max(0, seq + 1 - first)
         return [dict(e) for e in list(self._events)[start:]]
+
+    def section_revision(self, name: str) -> int:
+        """The revision at which section ``name`` (e.g. "map", "camera") last changed; 0 =
+        never."""
+        return self._section_rev.get(name, 0)
 
     def latest_grid(self) -> OccupancyGrid | None:
         """The latest occupancy grid (by reference: do not modify), or None."""
@@ -488,6 +497,12 @@ class Throttle:
             raise ValueError(f"max_hz must be a finite number > 0, got {max_hz}")
         self.period_s = 1.0 / max_hz
         self._last: float | None = None
+
+    def wait_s(self, now: float) -> float:
+        """Seconds from ``now`` until :meth:`ready` would be True (0 when it is now)."""
+        if self._last is None or now < self._last:
+            return 0.0
+        return max(0.0, self.period_s - 1e-9 - (now - self._last))
 
     def ready(self, now: float) -> bool:
         """True when a push may go out at ``now`` (s); then the period restarts."""
