@@ -6,11 +6,24 @@ PY     := $(VENV)/bin/python
 TORCH_PIN ?= torch==2.13.0
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-stress test-loop test-mission bench lint venv clean
+.PHONY: demo test test-stress test-loop test-mission bench lint venv browser clean
+
+# Debian's chromium for the dashboard's browser tests (Playwright drives it; never a
+# downloaded browser build). Installed with apt when missing and we are root; otherwise
+# the browser tests skip with that reason.
+CHROMIUM ?= /usr/bin/chromium
+browser:
+	@test -x $(CHROMIUM) || { \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	    echo "installing Debian chromium for the browser tests (apt-get install chromium)"; \
+	    DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium >/dev/null || \
+	    { apt-get update -q >/dev/null && DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium >/dev/null; }; \
+	  else echo "warning: $(CHROMIUM) missing and not root: the browser tests will skip" >&2; fi; }
 
 venv: $(STAMP)
 
 $(STAMP): pyproject.toml Makefile
+	@$(MAKE) --no-print-directory browser
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q "$(TORCH_PIN)"

@@ -12,6 +12,7 @@ offers; the one module above every package (``common/`` imports nothing above it
     asv map ...                            occupancy grid: PNG and .npz  (services.mapper.cli)
     asv planner ...                        one offline local plan        (services.planner.cli)
     asv executor report STATE_DIR          the mission report            (services.executor.cli)
+    asv tiles build|fetch ...              dashboard base-map tiles      (offline.tiles.cli)
     asv mission report STATE_DIR           the same (the issue's name; ALIASES)
     asv demo                               the main job (see README)
 
@@ -47,6 +48,7 @@ GROUPS = {
     "map": ("services.mapper.cli", "occupancy grid: snapshot to PNG and .npz"),
     "planner": ("services.planner.cli", "local planner: one offline plan"),
     "executor": ("services.executor.cli", "policy executor: the mission report of a state dir"),
+    "tiles": ("offline.tiles.cli", "base-map tiles for the dashboard: build from a GeoTIFF, fetch"),
 }
 
 # `asv GROUP SUB ...` served by another group's module: `mission/` may not import a service,
@@ -161,6 +163,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         print(f"asv demo: offline pipeline failed: {e}", file=sys.stderr)
         return 2
     print_summary(res)
+    tiles = _demo_tiles(out)
     try:
         if args.stack:
             stack = load_stack(Path(args.stack))
@@ -168,6 +171,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
         else:
             stack = load_stack(STACKS / "sim.toml")
             running = SimStack.like(stack, camera=True)
+            if "webui" in running.services:  # the dashboard shows the demo's policy and tiles
+                extra = ["--policy", str(res.policy), "--state-dir", str(out / "webui")]
+                running.args["webui"] = extra + (["--tiles", str(tiles)] if tiles else [])
     except ConfigError as e:
         print(f"asv demo: {e}", file=sys.stderr)
         return 2
@@ -190,6 +196,12 @@ def cmd_demo(args: argparse.Namespace) -> int:
             print(f"asv demo: no health after 120 s from {', '.join(sorted(silent))}", flush=True)
         else:
             print(f"   all {len(names)} processes report health; running", flush=True)
+        if isinstance(running, SimStack) and "webui" in running.services:
+            print(
+                f"   dashboard  http://127.0.0.1:{running.ports['webui']}/?vehicle="
+                f"{running.vehicle} (operator token in {out / 'webui' / 'operator-token'})",
+                flush=True,
+            )
         time.sleep(args.duration)  # the demo's run time itself, once everything is up
         rc = bustools.status(bus, once=2.5)
         if any(p.run == "mapper" for p in stack.process):
@@ -202,6 +214,27 @@ def cmd_demo(args: argparse.Namespace) -> int:
                 print(f"asv demo: {e}", file=sys.stderr)
                 rc = rc or 1
         return rc
+
+
+def _demo_tiles(out: Path) -> Path | None:
+    """The example lake's base-map tiles (its water probability as web-mercator tiles,
+    ``out/lake.mbtiles``) for the dashboard; None (and why, on stderr) when they cannot be
+    built: the demo goes on without a base map."""
+    from mission.demo import EXAMPLE
+    from offline.tiles import TileError
+    from offline.tiles.build import build_tiles
+
+    try:
+        s = build_tiles(EXAMPLE / "prob.tif", out / "lake.mbtiles", progress=False)
+    except (TileError, OSError) as e:
+        print(f"asv demo: no base-map tiles: {e}", file=sys.stderr)
+        return None
+    print(
+        f"   tiles      {s['tiles']} tiles, zoom {s['zooms'][0]}-{s['zooms'][1]}, "
+        f"{s['bytes'] / 1e6:.1f} MB in {s['seconds']:.1f} s -> {s['path']}",
+        flush=True,
+    )
+    return Path(s["path"])
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -5,7 +5,7 @@ services, on free loopback ports.
         bus = st.client()          # a client Bus on the stack's router, connected
         ...
 
-Every port is a free loopback port (router, MAVLink, Ping360, Ping1D), the vehicle id is
+Every port is a free loopback port (router, MAVLink, Ping360, Ping1D, the dashboard), the vehicle id is
 random, so a SimStack runs beside ``asv up --sim`` and beside other SimStacks. The
 children run under :class:`common.supervisor.RunningStack` (restart with backoff,
 process groups, stopped on exit) with ``ASV_TIME_SCALE`` / ``ASV_EPOCH`` set for all of
@@ -24,7 +24,7 @@ from common.bus import Bus
 from common.config import ConfigError
 from common.supervisor import ProcessSpec, RunningStack, Stack, StackSection
 
-PORTS = ("router", "mavlink", "ping360", "ping1d")
+PORTS = ("router", "mavlink", "ping360", "ping1d", "webui")
 
 
 def free_port() -> int:
@@ -47,6 +47,7 @@ def device_configs(ports: dict[str, int], camera: bool) -> dict[str, str]:
         ),
         "vehicle": f'url = "udpout:127.0.0.1:{p["mavlink"]}"\n',
         "sonar": f"ping360_port = {p['ping360']}\nping1d_port = {p['ping1d']}\n",
+        "webui": f'listen = "127.0.0.1:{p["webui"]}"\n',
     }
 
 

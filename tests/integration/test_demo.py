@@ -8,7 +8,7 @@ from __future__ import annotations
 import cv2
 from support.helpers import run_asv
 
-ONBOARD = ("sim", "vehicle", "perception", "sonar", "mapper", "planner")
+ONBOARD = ("sim", "vehicle", "perception", "sonar", "mapper", "planner", "webui")
 
 
 def test_asv_demo_plans_runs_the_sim_stack_and_maps(tmp_path) -> None:  # noqa: ANN001
@@ -28,6 +28,13 @@ def test_asv_demo_plans_runs_the_sim_stack_and_maps(tmp_path) -> None:  # noqa: 
     # No executor gives the planner a global path yet: the planner idles, so the
     # controller has no local path: it holds, and says so.
     assert rows.get("controller") == "degraded" and "local" in r.stdout
+    # the dashboard's base map: the example lake's tiles, and the page's address
+    from common.mbtiles import MBTiles
+
+    with MBTiles(out / "lake.mbtiles") as mb:
+        assert mb.count() > 0 and mb.metadata()["format"] == "png"
+    assert "dashboard  http://127.0.0.1:" in r.stdout
+    assert (out / "webui" / "operator-token").stat().st_mode & 0o077 == 0
     img = cv2.imread(str(out / "map.png"))
     assert img is not None and img.shape[0] > 100 and img.shape[1] > 100
     assert "wrote " in r.stdout and "free cells" in r.stdout
