@@ -222,10 +222,10 @@ def _demo_tiles(out: Path) -> Path | None:
     built: the demo goes on without a base map."""
     from mission.demo import EXAMPLE
     from offline.tiles import TileError
-    from offline.tiles.build import build_tiles
+    from offline.tiles.build import DEMO_ZOOMS, build_tiles
 
     try:
-        s = build_tiles(EXAMPLE / "prob.tif", out / "lake.mbtiles", progress=False)
+        s = build_tiles(EXAMPLE / "prob.tif", out / "lake.mbtiles", DEMO_ZOOMS, progress=False)
     except (TileError, OSError) as e:
         print(f"asv demo: no base-map tiles: {e}", file=sys.stderr)
         return None
