@@ -139,14 +139,14 @@ def create_app(backend: Backend, static_dir: Path = STATIC) -> FastAPI:
                 raise HTTPException(404, f"unknown vehicle {vid}; known: {known}")
         return vid
 
+    meta = backend.tiles.metadata() if backend.tiles is not None else {}  # read once
+    tile_type = TILE_TYPES.get(str(meta.get("format") or "png").lower(), "image/png")
+
     def tiles_meta() -> dict[str, Any] | None:
         if backend.tiles is None:
             return None
-        m = backend.tiles.metadata()
-        return {
-            k: m.get(k)
-            for k in ("minzoom", "maxzoom", "bounds", "center", "format", "name", "attribution")
-        }
+        keys = ("minzoom", "maxzoom", "bounds", "center", "format", "name", "attribution")
+        return {k: meta.get(k) for k in keys}
 
     # ------------------------------------------------------------------ page
     @app.get("/", include_in_schema=False)
@@ -167,10 +167,9 @@ def create_app(backend: Backend, static_dir: Path = STATIC) -> FastAPI:
         data = backend.tiles.get(z, x, int(y_num))
         if data is None:
             raise HTTPException(404, f"no tile {z}/{x}/{y_num} in the tiles file")
-        fmt = str(backend.tiles.metadata().get("format") or "png").lower()
         return Response(
             data,
-            media_type=TILE_TYPES.get(fmt, "application/octet-stream"),
+            media_type=tile_type,
             headers={"Cache-Control": "max-age=86400"},
         )
 

@@ -83,9 +83,7 @@ def rig(tmp_path: Path) -> Iterator[Rig]:
 
 
 def odom(x: float, y: float, yaw: float = 0.5) -> Odom:
-    return Odom(
-        lat=43.0, lon=-79.0, x=x, y=y, yaw=yaw, v=0.8, omega=0.0, fix_ok=True, hdop=0.9
-    )
+    return Odom(lat=43.0, lon=-79.0, x=x, y=y, yaw=yaw, v=0.8, omega=0.0, fix_ok=True, hdop=0.9)
 
 
 def health(status: str = "ok", message: str = "") -> Health:
@@ -165,9 +163,7 @@ def test_grid_png_is_north_up_with_occupied_cells_opaque(rig: Rig) -> None:
     prob = np.full((4, 6), OccupancyGrid.UNKNOWN, dtype=np.uint8)
     prob[0, :] = OccupancyGrid.FREE  # the southern row (row = +y north)
     prob[3, 5] = OccupancyGrid.OCCUPIED  # the north-east corner cell
-    grid = OccupancyGrid(
-        origin_x=-3.0, origin_y=-2.0, resolution=1.0, width=6, height=4, prob=prob
-    )
+    grid = OccupancyGrid(origin_x=-3.0, origin_y=-2.0, resolution=1.0, width=6, height=4, prob=prob)
     assert rig.client.get("/api/grid.png").status_code == 404
     rig.publish("map/occupancy", grid)
     r = rig.client.get("/api/grid.png")
@@ -424,3 +420,27 @@ def test_websocket_of_an_unknown_vehicle_is_closed_with_the_reason(rig: Rig) -> 
         with rig.client.websocket_connect("/ws?vehicle=nobody") as ws:
             ws.receive_json()
     assert e.value.code == 4404
+
+
+# --------------------------------------------------------------------------- main
+
+
+def test_main_prints_the_token_and_refuses_bad_files_before_the_bus(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from services.webui.node import main
+
+    state = tmp_path / "state"
+    assert main(["--print-token", "--state-dir", str(state)]) == 0
+    token = capsys.readouterr().out.strip()
+    assert token == (state / TOKEN_FILE).read_text().strip()
+    bad = tmp_path / "bad.policy.json"
+    bad.write_text("[]")
+    assert main(["--state-dir", str(state), "--policy", str(bad)]) == 2
+    assert "bad.policy.json" in capsys.readouterr().err
+    not_tiles = tmp_path / "x.mbtiles"
+    not_tiles.write_text("not sqlite")
+    assert main(["--state-dir", str(state), "--tiles", str(not_tiles)]) == 2
+    assert "x.mbtiles" in capsys.readouterr().err
+    assert main(["--state-dir", str(state), "--listen", "nonsense"]) == 2
+    assert "HOST:PORT" in capsys.readouterr().err
