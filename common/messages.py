@@ -284,6 +284,8 @@ class ExecutorState(Message):
     policy_node: id of the current policy node. phase: see the Literal. visited: target node
     ids. edges: per stochastic edge id, "A" (ambiguous, unknown), "T" (traversable) or "U"
     (untraversable). timer_left_s: seconds left on the current attempt. last_event: text.
+    paused: an operator pause is in force (DESIGN's table has no such field; the phase stays
+    what it was, so the dashboard needs it to say "paused").
     """
 
     TOPIC = "executor/state"
@@ -293,6 +295,7 @@ class ExecutorState(Message):
     edges: list[Literal["A", "T", "U"]]
     timer_left_s: float = num(ge=0)
     last_event: str
+    paused: bool = False
 
 
 @dataclass(kw_only=True)

@@ -789,6 +789,7 @@ class Walker:
             "edges": list(self.edges),
             "timer_left_s": self.timer_left_s(t),
             "last_event": self.last_event,
+            "paused": self.paused,
         }
 
     # ----------------------------------------------------------------- persistence

@@ -17,6 +17,7 @@ a full snapshot (the store decides).
 from __future__ import annotations
 
 import asyncio
+import collections
 import json
 import logging
 import threading
@@ -42,6 +43,8 @@ STATIC = Path(__file__).with_name("static")
 log = logging.getLogger("asv.webui")
 TILE_TYPES = {"png": "image/png", "jpg": "image/jpeg", "jpeg": "image/jpeg", "webp": "image/webp"}
 UNAUTHORIZED = f"operator token missing or wrong (header {HEADER})"
+ENCODED_KEEP = 64
+"""Encoded WebSocket change sets kept for other clients at the same revisions."""
 
 
 @dataclass
@@ -83,7 +86,9 @@ def _json(obj: Any, status: int = 200) -> Response:
 class _Clients:
     """The WebSocket clients' wake-up events, by vehicle (lives in the event loop)."""
 
-    def __init__(self) -> None:
+    def __init__(self, fleet: Fleet) -> None:
+        self.fleet = fleet
+        self._vehicles_rev = fleet.vehicles_revision
         self.loop: asyncio.AbstractEventLoop | None = None
         self.by_vehicle: dict[str, set[asyncio.Event]] = {}
         self.vehicle_events: set[asyncio.Event] = set()
@@ -109,16 +114,23 @@ class _Clients:
             self._pending.discard(vehicle)
         for ev in self.by_vehicle.get(vehicle, ()):
             ev.set()
-        for ev in self.vehicle_events:
-            ev.set()
+        if self.fleet.vehicles_revision != self._vehicles_rev:  # a boat came: tell everyone
+            self._vehicles_rev = self.fleet.vehicles_revision
+            for ev in self.vehicle_events:
+                ev.set()
 
 
 def create_app(backend: Backend, static_dir: Path = STATIC) -> FastAPI:
     """The FastAPI app of the dashboard (routes in docs/webui-api.md)."""
-    clients = _Clients()
     fleet = backend.fleet
+    clients = _Clients(fleet)
     fleet.on_change(clients.notify)
     images: dict[tuple[str, str], tuple[tuple[int, ...], bytes]] = {}
+    # WebSocket change sets by (vehicle, from rev, to rev, from policy rev, to policy rev):
+    # the clients of one vehicle push at the same grid instants and share the encoding
+    encoded: collections.OrderedDict[tuple[str, int, int, int, int], str] = (
+        collections.OrderedDict()
+    )
 
     app = FastAPI(title="asv-nav dashboard", docs_url="/api/docs", openapi_url="/api/openapi.json")
     app.state.backend = backend
@@ -200,8 +212,8 @@ def create_app(backend: Backend, static_dir: Path = STATIC) -> FastAPI:
         vid = view_of(vehicle)
         with fleet.read(vid) as v:
             assert v is not None
-            snap = v.store.snapshot(backend.now())
-            snap.update(vehicle=vid, policy_revision=v.policy_revision)
+            snap = _with_id(v.store.snapshot(backend.now()), vid)
+            snap["policy_revision"] = v.policy_revision
         return _json(snap)
 
     @app.get("/api/policy")
@@ -343,34 +355,58 @@ def create_app(backend: Backend, static_dir: Path = STATIC) -> FastAPI:
         clients.by_vehicle.setdefault(vid, set()).add(wake)
         clients.vehicle_events.add(wake)
         backend.count("clients")
-        throttle = Throttle(backend.push_hz)
+        throttle = Throttle(backend.push_hz, aligned=True)
         loop = asyncio.get_running_loop()
         rev, policy_rev, vehicles_rev = 0, -1, fleet.vehicles_revision
         reader = asyncio.create_task(_drain(websocket))
+
+        def pending_changes(vid: str, rev: int, policy_rev: int) -> bool:
+            with fleet.read(vid) as v:
+                return v is not None and (
+                    v.store.revision != rev or v.policy_revision != policy_rev
+                )
+
+        def pending() -> tuple[str, int, int] | None:
+            """What this client has not seen yet, as (JSON text, revision, policy revision);
+            None when nothing changed. Clients at the same revisions share one encoding."""
+            with fleet.read(vid) as v:
+                assert v is not None
+                if rev == v.store.revision and policy_rev == v.policy_revision:
+                    return None
+                key = (vid, rev, v.store.revision, policy_rev, v.policy_revision)
+                text = encoded.get(key)
+                if text is None:
+                    now = backend.now()
+                    msg = v.store.changes_since(rev, now)
+                    if msg is None:
+                        msg = {"revision": v.store.revision, "now": now, "full": False}
+                    msg = _with_id(msg, vid)
+                    msg.update(type="state", policy_revision=v.policy_revision)
+                    text = json.dumps(msg, allow_nan=False, separators=(",", ":"))
+                    encoded[key] = text
+                    while len(encoded) > ENCODED_KEEP:
+                        encoded.popitem(last=False)
+                return text, v.store.revision, v.policy_revision
+
         try:
             while not reader.done():
-                wait = throttle.wait_s(loop.time())
-                if wait > 0:  # keep to push_hz: the changes meanwhile go in the next push
-                    await asyncio.sleep(wait)
-                throttle.ready(loop.time())
-                now = backend.now()
-                with fleet.read(vid) as v:
-                    assert v is not None
-                    msg = v.store.changes_since(rev, now)
-                    if msg is None and v.policy_revision != policy_rev:
-                        msg = {"revision": v.store.revision, "now": now, "full": False}
-                    if msg is not None:
-                        rev = v.store.revision
-                        msg.update(type="state", vehicle=vid, policy_revision=v.policy_revision)
-                        policy_rev = v.policy_revision
-                if msg is not None:
-                    await websocket.send_text(json.dumps(msg, allow_nan=False))
+                got = pending()
+                if got is not None:
+                    wait = throttle.wait_s(loop.time())
+                    if wait > 0:  # keep to push_hz: what changes meanwhile goes along
+                        await asyncio.sleep(wait)
+                        got = pending() or got
+                    throttle.ready(loop.time())
+                    text, rev, policy_rev = got
+                    await websocket.send_text(text)
                     backend.count("pushes")
                 if fleet.vehicles_revision != vehicles_rev:
                     vehicles_rev = fleet.vehicles_revision
-                    out = {"type": "vehicles", "vehicles": fleet.vehicles(now)}
+                    out = {"type": "vehicles", "vehicles": fleet.vehicles(backend.now())}
                     await websocket.send_text(json.dumps(out, allow_nan=False))
                 wake.clear()
+                if pending_changes(vid, rev, policy_rev):
+                    continue  # changed while we were sending
                 waiter = asyncio.create_task(wake.wait())
                 await asyncio.wait({waiter, reader}, timeout=1.0, return_when="FIRST_COMPLETED")
                 waiter.cancel()
@@ -383,6 +419,15 @@ def create_app(backend: Backend, static_dir: Path = STATIC) -> FastAPI:
             backend.count("clients", -1)
 
     return app
+
+
+def _with_id(snap: dict[str, Any], vid: str) -> dict[str, Any]:
+    """A store snapshot or change set for the page: the vehicle status section (the
+    store's ``vehicle``) as ``vehicle_status``, ``vehicle`` the vehicle's id."""
+    if "vehicle" in snap:
+        snap["vehicle_status"] = snap.pop("vehicle")
+    snap["vehicle"] = vid
+    return snap
 
 
 async def _drain(websocket: WebSocket) -> None:

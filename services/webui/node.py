@@ -248,7 +248,12 @@ class WebuiNode(Service):
         shown = f"[{host}]" if family == socket.AF_INET6 else host
         self.url = f"http://{shown}:{bound}"
         config = uvicorn.Config(
-            self.app, log_level="warning", access_log=False, ws="websockets", lifespan="off"
+            self.app,
+            log_level="warning",
+            access_log=False,
+            ws="websockets",
+            ws_per_message_deflate=False,  # small JSON on loopback/Wi-Fi: not worth the CPU
+            lifespan="off",
         )
         self._server = uvicorn.Server(config)
         self._server_thread = threading.Thread(

@@ -25,6 +25,7 @@ executor's A/T/U letters, targets with sampled flags, the current node);
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 from collections.abc import Callable, Mapping
@@ -64,6 +65,31 @@ IGNORED_TOPICS: frozenset[str] = frozenset(
     | {"planner/replan"}
 )
 """DESIGN topics the dashboard does not show: counted in ``counters.ignored``, not unknown."""
+
+
+REPUBLISHED: frozenset[str] = frozenset({"global_path", "local_path", "executor"})
+"""Sections whose publishers repeat an unchanged message with a fresh stamp (the
+executor's path at 1 Hz, the planner's local path at its replan rate, the executor state
+at 2 Hz): a repeat does not bump the revision, so it is not pushed (the section keeps the
+first one's stamp; its age is of the latest)."""
+
+
+def _same_content(a: Message, b: Message) -> bool:
+    """``a`` and ``b`` carry the same fields but for ``stamp`` (arrays compared exactly)."""
+    if type(a) is not type(b):
+        return False
+    for f in dataclasses.fields(a):
+        if f.name == "stamp":
+            continue
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
+            if not (isinstance(x, np.ndarray) and isinstance(y, np.ndarray)):
+                return False
+            if x.shape != y.shape or not np.array_equal(x, y, equal_nan=True):
+                return False
+        elif x != y:
+            return False
+    return True
 
 
 @dataclass(frozen=True)
@@ -118,8 +144,11 @@ def plain(x: Any) -> Any:
 
 
 def _points(a: np.ndarray) -> list[list[float | None]]:
-    """An n×2 array as ``[[x, y], ...]`` floats."""
-    return plain(np.asarray(a, dtype=np.float64).reshape(-1, 2))
+    """An n×2 array as ``[[x, y], ...]`` floats (non-finite → None)."""
+    arr = np.asarray(a, dtype=np.float64).reshape(-1, 2)
+    if np.isfinite(arr).all():
+        return arr.tolist()  # the common case, ~70x faster than plain()'s recursion
+    return plain(arr)
 
 
 @dataclass
@@ -160,6 +189,7 @@ class DashboardStore:
         self._evicted_event_rev = 0
         self._next_seq = 1
         self._section_rev: dict[str, int] = {}
+        self._section_cache: dict[str, tuple[int, dict[str, Any]]] = {}
         self._handlers: dict[str, tuple[type[Message], Callable[[Any, float], bool]]] = {
             "mission/origin": (MissionOrigin, self._on_origin),
             "nav/odom": (Odom, self._on_odom),
@@ -234,7 +264,10 @@ class DashboardStore:
 
     def _latest_as(self, section: str) -> Callable[[Any, float], bool]:
         def handler(msg: Any, now: float) -> bool:
+            old = self._latest.get(section)
             self._latest[section] = _Latest(msg, now)
+            if section in REPUBLISHED and old is not None and _same_content(old.msg, msg):
+                return False  # a periodic republish with a fresh stamp: nothing to show
             self._touch(section)
             return True
 
@@ -358,30 +391,46 @@ class DashboardStore:
         return out
 
     def _section(self, name: str, now: float) -> dict[str, Any] | None:
+        """Section ``name`` at ``now``: its plain JSON (converted once per message and
+        shared by every client and push) plus ``age_s`` and, for pose and vehicle,
+        ``stale``."""
         got = self._latest.get(name)
         if got is None:
             return None
-        m, age = got.msg, now - got.received
-        base: dict[str, Any] = {"stamp": m.stamp, "age_s": age}
+        rev = self._section_rev.get(name, 0)
+        cached = self._section_cache.get(name)
+        if cached is None or cached[0] != rev:
+            cached = (rev, self._section_static(name, got.msg, rev))
+            self._section_cache[name] = cached
+        d = dict(cached[1])
+        age = now - got.received
+        d["age_s"] = plain(float(age))
+        if name in ("pose", "vehicle"):
+            d["stale"] = age > self.stale_s
+        return d
+
+    def _section_static(self, name: str, m: Any, rev: int) -> dict[str, Any]:
+        """The part of a section that changes only with its message (no ages)."""
+        base: dict[str, Any] = {"stamp": m.stamp}
         if name == "origin":
             d = {"lat0": m.lat0, "lon0": m.lon0, "alt0": m.alt0}
         elif name == "pose":
             d = {
                 "x": m.x, "y": m.y, "yaw": m.yaw, "speed": m.v, "omega": m.omega,
                 "lat": m.lat, "lon": m.lon, "fix_ok": m.fix_ok, "hdop": m.hdop,
-                **base, "stale": age > self.stale_s,
+                **base,
             }  # fmt: skip
         elif name == "vehicle":
             d = {
                 "armed": m.armed, "mode": m.mode, "battery_v": m.battery_v,
                 "battery_pct": m.battery_pct, "link_ok": m.link_ok,
-                **base, "stale": age > self.stale_s,
+                **base,
             }  # fmt: skip
         elif name == "executor":
             d = {
                 "policy_node": m.policy_node, "phase": m.phase, "visited": list(m.visited),
                 "edges": list(m.edges), "timer_left_s": m.timer_left_s,
-                "last_event": m.last_event, **base,
+                "last_event": m.last_event, "paused": m.paused, **base,
             }  # fmt: skip
         elif name == "global_path":
             d = {
@@ -417,7 +466,7 @@ class DashboardStore:
                 "x": m.x, "y": m.y, "yaw": m.yaw, "speed": m.v,
                 "collisions": m.collisions, "in_contact": m.in_contact, **base,
             }  # fmt: skip
-        d["revision"] = self._section_rev.get(name, 0)
+        d["revision"] = rev
         return plain(d)
 
     _SECTIONS = (
@@ -490,23 +539,38 @@ class Throttle:
     ``ready(now)`` is True (and starts a new period) when at least ``1 / max_hz`` s have
     passed since the last True (less 1 ns, so that float rounding of evenly spaced calls
     never costs a whole period), or on the first call, or when the clock went backwards.
+
+    ``aligned=True``: the pushes keep to a grid shared by every throttle on the same clock
+    (the multiples of ``1 / max_hz``): after a push, the next may go out at the first grid
+    time at least half a period later, so there is at most one push per grid slot and
+    throttles of clients that follow the same vehicle push at the same instants (so the
+    webui encodes one change set for all of them).
     """
 
-    def __init__(self, max_hz: float) -> None:
+    def __init__(self, max_hz: float, aligned: bool = False) -> None:
         if not (math.isfinite(max_hz) and max_hz > 0):
             raise ValueError(f"max_hz must be a finite number > 0, got {max_hz}")
+        self.max_hz = float(max_hz)
         self.period_s = 1.0 / max_hz
+        self.aligned = aligned
         self._last: float | None = None
+
+    def _next(self) -> float:
+        assert self._last is not None
+        if not self.aligned:
+            return self._last + self.period_s - 1e-9
+        earliest = self._last + 0.5 * self.period_s
+        return math.ceil(earliest * self.max_hz - 1e-9) / self.max_hz - 1e-9
 
     def wait_s(self, now: float) -> float:
         """Seconds from ``now`` until :meth:`ready` would be True (0 when it is now)."""
         if self._last is None or now < self._last:
             return 0.0
-        return max(0.0, self.period_s - 1e-9 - (now - self._last))
+        return max(0.0, self._next() - now)
 
     def ready(self, now: float) -> bool:
         """True when a push may go out at ``now`` (s); then the period restarts."""
-        if self._last is None or now < self._last or now - self._last >= self.period_s - 1e-9:
+        if self._last is None or now < self._last or now >= self._next():
             self._last = now
             return True
         return False
@@ -532,13 +596,14 @@ def policy_view(policy: Policy, state: ExecutorState | None) -> dict[str, Any]:
 
     Keys: ``nodes`` (per graph node: id, x, y ENU m or None, kind, name, target, start,
     sampled), ``edges`` (deterministic: u, v, length m, points ``[[x, y], ...]``),
-    ``stochastic_edges`` (id, u, v, kind, p_block, length, points, status A/T/U from
+    ``stochastic_edges`` (id, u, v, kind, p_block, length, blocked_cost (m, an attempt
+    that finds it blocked), points, status A/T/U from
     ``state.edges`` ("A" when no state or no letter), colour from :data:`EDGE_COLOURS`),
     ``targets`` (id, x, y, name, sampled = in ``state.visited``), ``policy_node`` (the
     executor's current node id, str, or None), ``current`` (that node's action ``{kind,
     to, via, edge_id, cost}`` when it is an OR node of this policy, else None),
     ``tree`` (per policy node: id, kind, children ids, and the action or the AND node's
-    edge_id) and ``expected_cost`` (m).
+    edge_id), ``expected_cost`` (m) and ``origin`` (the graph's ``{lat0, lon0}`` or None).
     """
     g = policy.graph
     letters = list(state.edges) if state is not None else []
@@ -580,6 +645,7 @@ def policy_view(policy: Policy, state: ExecutorState | None) -> dict[str, Any]:
                 "kind": e.kind,
                 "p_block": e.p_block,
                 "length": e.length,
+                "blocked_cost": e.blocked_cost,
                 "points": _edge_points(policy, e.u, e.v, e.path),
                 "status": status,
                 "colour": EDGE_COLOURS[status],
@@ -616,5 +682,6 @@ def policy_view(policy: Policy, state: ExecutorState | None) -> dict[str, Any]:
             "current": current,
             "tree": tree,
             "expected_cost": policy.expected_cost,
+            "origin": dict(g.origin) if g.origin else None,
         }
     )

@@ -317,7 +317,7 @@ def test_pause_with_the_token_pauses_the_real_executor_and_without_it_is_refused
         # with the token: the real executor pauses
         page.fill("#token", stack.token)
         page.click("#cmd-pause")
-        st = stack.wait_state(lambda s: "paused" in s.last_event, "paused")
+        st = stack.wait_state(lambda s: s.paused, "paused")
         assert st.phase == "moving"  # DESIGN has no paused phase: pause keeps it
         wait_or_fail(lambda: "ok" in answer.inner_text().lower(), 20.0, "the answer ok")
         wait_or_fail(

@@ -160,7 +160,8 @@ def test_start_publishes_the_first_move() -> None:
                goal_tolerance_m=p.goal_tolerance_m, edge_id=p.edge_id).validate()  # fmt: skip
     view = w.state_view(0.0)
     assert view == {"policy_node": "0", "phase": "moving", "visited": [], "edges": ["A", "A"],
-                    "timer_left_s": 0.0, "last_event": "node 0: go to T1 (node 1)"}  # fmt: skip
+                    "timer_left_s": 0.0, "last_event": "node 0: go to T1 (node 1)",
+                    "paused": False}  # fmt: skip
     ExecutorState(stamp=0.0, **view).validate()
     assert norm([w.current_command()]) == norm([p])
 
@@ -336,6 +337,7 @@ def test_pause_freezes_the_attempt_timer_and_resume_republishes() -> None:
     crossing = w.current_command()
     out = w.pause(t0 + 10.0)
     assert kinds(out) == ["pause"] and w.paused and w.phase == "attempting"
+    assert w.state_view(t0 + 10.0)["paused"] is True  # executor/state says so
     (hold,) = of(out, HoldStation)
     assert hold.point is None  # where the boat is
     for t in (t0 + 10.0, t0 + 500.0):
@@ -344,6 +346,7 @@ def test_pause_freezes_the_attempt_timer_and_resume_republishes() -> None:
     assert_refused(w, w.arrived(t0 + 500.0), "paused")
     out = w.resume(t0 + 500.0)
     assert kinds(out) == ["resume"] and not w.paused
+    assert w.state_view(t0 + 500.0)["paused"] is False
     assert norm(of(out, PublishPath)) == norm([crossing])
     assert w.timer_left_s(t0 + 500.0) == pytest.approx(LIMIT0 - 10.0)
     assert w.tick(t0 + 490.0 + LIMIT0 - 0.01) == []

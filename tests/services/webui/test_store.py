@@ -305,6 +305,25 @@ def test_revision_increases_on_every_accepted_message() -> None:
     assert revs == sorted(set(revs)) and len(revs) == 5
 
 
+def test_a_path_republished_unchanged_with_a_fresh_stamp_is_not_a_change() -> None:
+    s = DashboardStore()
+    pts = np.array([[0.0, 0.0], [10.0, 5.0], [20.0, 5.0]])
+
+    def path(points: np.ndarray, stamp: float) -> LocalPath:
+        return LocalPath(stamp=stamp, points=points, feasible=True, cost=22.0)
+
+    s.update("planner/local_path", path(pts, 1.0), now=1.0)
+    rev = s.revision
+    s.update("planner/local_path", path(pts.copy(), 1.2), now=1.2)
+    assert s.revision == rev and s.changes_since(rev, 1.2) is None
+    assert s.snapshot(1.5)["local_path"]["age_s"] == pytest.approx(0.3)  # of the latest
+    moved = pts.copy()
+    moved[1, 1] = 5.5
+    s.update("planner/local_path", path(moved, 1.4), now=1.4)
+    assert s.revision == rev + 1
+    assert s.changes_since(rev, 1.4)["local_path"]["points"][1] == [10.0, 5.5]
+
+
 # ------------------------------------------------------------------------------- deltas
 
 
@@ -360,6 +379,20 @@ def test_throttle_limits_the_rate_on_the_passed_in_clock() -> None:
     assert t2.ready(50.0)  # the clock went backwards: ready again
     with pytest.raises(ValueError):
         Throttle(0.0)
+
+
+def test_aligned_throttles_push_on_a_shared_grid_once_per_slot() -> None:
+    a, b = Throttle(5.0, aligned=True), Throttle(5.0, aligned=True)
+    assert a.ready(0.03) and b.ready(0.11)  # first pushes: at once, out of phase
+    # the next allowed time is the first 0.2 s grid point >= 0.1 s after the last push
+    assert a.wait_s(0.05) == pytest.approx(0.2 - 0.05, abs=1e-6)
+    assert b.wait_s(0.12) == pytest.approx(0.4 - 0.12, abs=1e-6)  # 0.2 < 0.11 + 0.1
+    assert not a.ready(0.19) and a.ready(0.2) and not b.ready(0.2)
+    # busy from now on (a change every 10 ms, both woken alike): the same grid instants
+    times = [k / 1000 for k in range(210, 2000, 10)]
+    fired_a = [t for t in times if a.ready(t)]
+    fired_b = [t for t in times if b.ready(t)]
+    assert fired_a == fired_b == [0.4, 0.6, 0.8, 1.0, 1.2, 1.4, 1.6, 1.8]
 
 
 def test_config_refuses_nonsense() -> None:
