@@ -107,6 +107,8 @@ SCENARIO = "mission-open"
 SERVICES = ("vehicle", "controller", "planner", "executor", "sonar", "mapper", "webui")
 TIME_SCALE = 1.0
 CAMERA = os.environ.get("ASV_BENCH_CAMERA", "1") != "0"
+SHOTS = os.environ.get("ASV_BENCH_SCREENSHOTS", "")
+"""A folder: screenshots of a mission page after the window (docs/img for the docs)."""
 BROWSERS = 5  # 4 on the mission vehicle, 1 on the probe
 PROBE_HZ = 4.0
 WARMUP_S = 5.0
@@ -381,10 +383,17 @@ def run(tmp: Path, t_begin: float) -> dict[str, Any]:
         raise BenchError(f"{CHROMIUM} missing (apt-get install chromium)")
     policy, doc, solve_s = solve_policy(tmp)
     origin = doc["graph"].get("origin") or MissionGraph.load(LAKE).origin
+    from offline.tiles.build import DEMO_ZOOMS, build_tiles
+
+    tiles = build_tiles(LAKE.parent / "prob.tif", tmp / "lake.mbtiles", DEMO_ZOOMS, progress=False)
+    log.info("base map: %d tiles in %.1f s", tiles["tiles"], tiles["seconds"])
     args = {
         "executor": ["--policy", str(policy), "--state-dir", str(tmp / "executor")],
-        "webui": ["--policy", str(policy), "--state-dir", str(tmp / "webui")],
-    }
+        "webui": [
+            "--policy", str(policy), "--state-dir", str(tmp / "webui"),
+            "--tiles", str(tmp / "lake.mbtiles"),
+        ],
+    }  # fmt: skip
     log.info("starting %s: sim + %s, camera %s", SCENARIO, ", ".join(SERVICES), CAMERA)
     probe: Probe | None = None
     ws: WsProbe | None = None
@@ -482,6 +491,8 @@ def measure(
             phase = watch.phase
             time.sleep(1.0)  # renders of the window's last probes
             got = [renders(p) for p in pages]
+            if SHOTS:
+                screenshots(pages[0], Path(SHOTS))
         finally:
             browser.close()
 
@@ -564,6 +575,17 @@ def measure(
             "cpu_fraction": cpu_fraction < TARGETS["cpu_fraction"],
         },
     }
+
+
+def screenshots(page: Any, folder: Path) -> None:
+    """The dashboard of the running mission, as a laptop and as a phone see it
+    (``ASV_BENCH_SCREENSHOTS=docs/img`` refreshes the documentation's pictures)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=str(folder / "webui-mission.png"))
+    page.set_viewport_size({"width": 390, "height": 844})
+    page.wait_for_timeout(1500)  # the map re-lays out (a picture, not a measurement)
+    page.screenshot(path=str(folder / "webui-mission-phone.png"), full_page=True)
+    log.info("screenshots in %s", folder)
 
 
 def main() -> int:

@@ -5,8 +5,8 @@ services, on free loopback ports.
         bus = st.client()          # a client Bus on the stack's router, connected
         ...
 
-Every port is a free loopback port (router, MAVLink, Ping360, Ping1D, the dashboard), the vehicle id is
-random, so a SimStack runs beside ``asv up --sim`` and beside other SimStacks. The
+Every port is a free loopback port (router, MAVLink, Ping360, Ping1D, the dashboard), the
+vehicle id is random, so a SimStack runs beside ``asv up --sim`` and beside other SimStacks. The
 children run under :class:`common.supervisor.RunningStack` (restart with backoff,
 process groups, stopped on exit) with ``ASV_TIME_SCALE`` / ``ASV_EPOCH`` set for all of
 them. The simulator's camera is off unless asked for (it costs most of a core at 4x).
