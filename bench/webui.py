@@ -100,6 +100,7 @@ from mission.graph import MissionGraph  # noqa: E402
 from mission.pcctp import solve  # noqa: E402
 from mission.policy import policy_document  # noqa: E402
 from sim.stack import SimStack  # noqa: E402
+from tools.browser import CHROMIUM, launch  # noqa: E402
 
 log = logging.getLogger("bench.webui")
 LAKE = ROOT / "mission" / "examples" / "lake" / "lake.graph.json"
@@ -114,16 +115,6 @@ PROBE_HZ = 4.0
 WARMUP_S = 5.0
 WINDOW_S = 35.0
 TARGETS = {"bus_to_browser_ms_p50": 100.0, "cpu_fraction": 0.15}
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
 
 
@@ -438,9 +429,7 @@ def measure(
 ) -> dict[str, Any]:
     errors: list[str] = []
     with sync_playwright() as pw:
-        browser = pw.chromium.launch(
-            executable_path=str(CHROMIUM), headless=True, args=CHROMIUM_ARGS
-        )
+        browser = launch(pw)
         try:
             pages = []
             for i in range(BROWSERS):

@@ -232,6 +232,15 @@ class Subscription:
         if self._raw:
             self.stats.received += 1
             return payload
+        msg = self._decode_typed(self.bus.vehicle, suffix, payload)
+        if msg is not None:
+            self.bus._cache[suffix] = msg
+        return msg
+
+    def _decode_typed(self, vehicle: str, suffix: str, payload: bytes) -> Message | None:
+        """The message of ``payload`` on ``vehicle``'s ``suffix`` (this subscription's type
+        or the registry's), counted received; None when it was dropped (counted, logged
+        at most once a second per key)."""
         try:
             mtype = self._type or messages.type_for_topic(suffix)
             if mtype is None:
@@ -239,10 +248,9 @@ class Subscription:
             msg = mtype.decode(payload)
         except MessageError as e:
             self.stats.dropped_bad += 1
-            _badlog.warn(f"{self.bus.vehicle}/{suffix}", f"dropped bad payload: {e}")
+            _badlog.warn(f"{vehicle}/{suffix}", f"dropped bad payload: {e}")
             return None
         self.stats.received += 1
-        self.bus._cache[suffix] = msg
         return msg
 
     def _run(self) -> None:
@@ -332,19 +340,6 @@ class FleetSubscription(Subscription):
                 self._queue.append(item)
             self._cv.notify()
 
-    def _decode_fleet(self, vehicle: str, suffix: str, payload: bytes) -> Any:
-        try:
-            mtype = self._type or messages.type_for_topic(suffix)
-            if mtype is None:
-                raise DecodeError("<topic>", f"no message type for key {suffix!r}")
-            msg = mtype.decode(payload)
-        except MessageError as e:
-            self.stats.dropped_bad += 1
-            _badlog.warn(f"{vehicle}/{suffix}", f"dropped bad payload: {e}")
-            return None
-        self.stats.received += 1
-        return msg
-
     def _run(self) -> None:
         while True:
             with self._cv:
@@ -356,7 +351,7 @@ class FleetSubscription(Subscription):
                 self._queue.clear()
                 self._keyed.clear()
             for vehicle, suffix, payload in batch:
-                msg = self._decode_fleet(vehicle, suffix, payload)
+                msg = self._decode_typed(vehicle, suffix, payload)
                 if msg is None or self._closed:
                     continue
                 try:

@@ -18,10 +18,11 @@ from __future__ import annotations
 
 import asyncio
 import collections
+import contextlib
 import json
 import logging
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -35,7 +36,7 @@ from common.mbtiles import MBTiles
 from common.messages import Reply
 from services.webui.auth import HEADER, OperatorToken
 from services.webui.commands import Command, CommandError, parse_command
-from services.webui.fleet import Fleet
+from services.webui.fleet import Fleet, VehicleView
 from services.webui.images import ImageError, camera_with_waterline, grid_png
 from services.webui.store import EDGE_COLOURS, Throttle, policy_view
 
@@ -151,6 +152,16 @@ def create_app(backend: Backend, static_dir: Path = STATIC) -> FastAPI:
                 raise HTTPException(404, f"unknown vehicle {vid}; known: {known}")
         return vid
 
+    @contextlib.contextmanager
+    def reading(request: Request, vehicle: str | None) -> Iterator[tuple[str, VehicleView]]:
+        """A vehicle-scoped route's checks (viewing token, known vehicle), then its view
+        under the fleet's lock: ``(vehicle id, view)``."""
+        viewer(request)
+        vid = view_of(vehicle)
+        with fleet.read(vid) as v:
+            assert v is not None  # vehicles are never forgotten
+            yield vid, v
+
     meta = backend.tiles.metadata() if backend.tiles is not None else {}  # read once
     tile_type = TILE_TYPES.get(str(meta.get("format") or "png").lower(), "image/png")
 
@@ -208,20 +219,14 @@ def create_app(backend: Backend, static_dir: Path = STATIC) -> FastAPI:
 
     @app.get("/api/state")
     def state(request: Request, vehicle: str | None = None) -> Response:
-        viewer(request)
-        vid = view_of(vehicle)
-        with fleet.read(vid) as v:
-            assert v is not None
+        with reading(request, vehicle) as (vid, v):
             snap = _with_id(v.store.snapshot(backend.now()), vid)
             snap["policy_revision"] = v.policy_revision
         return _json(snap)
 
     @app.get("/api/policy")
     def policy(request: Request, vehicle: str | None = None) -> Response:
-        viewer(request)
-        vid = view_of(vehicle)
-        with fleet.read(vid) as v:
-            assert v is not None
+        with reading(request, vehicle) as (vid, v):
             if v.policy is None:
                 why = f": {v.policy_error}" if v.policy_error else ""
                 raise HTTPException(404, f"no policy known for {vid} yet{why}")
@@ -231,11 +236,8 @@ def create_app(backend: Backend, static_dir: Path = STATIC) -> FastAPI:
 
     @app.get("/api/health")
     def health(request: Request, vehicle: str | None = None) -> Response:
-        viewer(request)
-        vid = view_of(vehicle)
         now = backend.now()
-        with fleet.read(vid) as v:
-            assert v is not None
+        with reading(request, vehicle) as (vid, v):
             snap = v.store.snapshot(now)
         return _json(
             {
@@ -249,10 +251,7 @@ def create_app(backend: Backend, static_dir: Path = STATIC) -> FastAPI:
 
     @app.get("/api/events")
     def events(request: Request, vehicle: str | None = None, since: int = Query(0)) -> Response:
-        viewer(request)
-        vid = view_of(vehicle)
-        with fleet.read(vid) as v:
-            assert v is not None
+        with reading(request, vehicle) as (vid, v):
             out = {"vehicle": vid, "events": v.store.events_since(since)}
             out["last_seq"] = v.store.last_seq
         return _json(out)
@@ -267,10 +266,7 @@ def create_app(backend: Backend, static_dir: Path = STATIC) -> FastAPI:
 
     @app.get("/api/grid.png")
     def grid(request: Request, vehicle: str | None = None) -> Response:
-        viewer(request)
-        vid = view_of(vehicle)
-        with fleet.read(vid) as v:
-            assert v is not None
+        with reading(request, vehicle) as (vid, v):
             g = v.store.latest_grid()
             rev = v.store.section_revision("map")
         if g is None:
@@ -292,10 +288,7 @@ def create_app(backend: Backend, static_dir: Path = STATIC) -> FastAPI:
 
     @app.get("/api/camera.jpg")
     def camera(request: Request, vehicle: str | None = None) -> Response:
-        viewer(request)
-        vid = view_of(vehicle)
-        with fleet.read(vid) as v:
-            assert v is not None
+        with reading(request, vehicle) as (vid, v):
             frame, wl = v.store.latest_frame()
             key = (
                 v.store.section_revision("camera"),

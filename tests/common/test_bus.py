@@ -301,3 +301,36 @@ def test_env_defaults(monkeypatch: pytest.MonkeyPatch) -> None:
     assert BusConfig(vehicle="x", connect=["tcp/127.0.0.1:9"]).resolved().connect == [
         "tcp/127.0.0.1:9"
     ]
+
+
+def _grid(value: int) -> OccupancyGrid:
+    prob = np.full((2, 2), value, dtype=np.uint8)
+    return OccupancyGrid(origin_x=0.0, origin_y=0.0, resolution=1.0, width=2, height=2, prob=prob)
+
+
+def test_fleet_subscription_keeps_the_latest_per_vehicle_and_names_it(memory_bus: Bus) -> None:
+    """A sensor topic of several boats: while the callback is busy, each boat keeps its own
+    latest sample (one boat's stream never supersedes another's); bad payloads counted."""
+    got: list[tuple[str, str, int]] = []
+    busy, release = threading.Event(), threading.Event()
+
+    def on(vehicle: str, suffix: str, msg: OccupancyGrid) -> None:
+        got.append((vehicle, suffix, int(msg.prob[0, 0])))
+        if len(got) == 1:
+            busy.set()
+            release.wait(10.0)
+
+    sub = memory_bus.subscribe_fleet("map/occupancy", on)
+    session = memory_bus._session
+    assert memory_bus.wait_matching("map/occupancy", 5.0)
+    session.put("asv/a/map/occupancy", _grid(1).encode())
+    assert busy.wait(10.0)  # the callback holds the worker
+    for v in (2, 3, 4):
+        session.put("asv/a/map/occupancy", _grid(v).encode())
+    session.put("asv/b/map/occupancy", _grid(9).encode())
+    session.put("asv/c/map/occupancy", b"not msgpack")
+    assert wait_for(lambda: sub.stats.superseded >= 2, 5.0)  # a's 2 and 3
+    release.set()
+    assert wait_for(lambda: sub.stats.dropped_bad == 1 and len(got) == 3, 5.0), got
+    assert sorted(got[1:]) == [("a", "map/occupancy", 4), ("b", "map/occupancy", 9)]
+    assert sub.stats.received == 3 and sub.stats.superseded == 2

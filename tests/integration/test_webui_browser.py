@@ -50,23 +50,14 @@ from common.messages import (
     Odom,
 )
 from mission.policy import Policy
+from tools.browser import CHROMIUM, launch
 
-CHROMIUM = Path("/usr/bin/chromium")
 playwright_api = pytest.importorskip("playwright.sync_api")
 pytestmark = [
     pytest.mark.skipif(
         not CHROMIUM.exists(), reason="Debian chromium missing (make test installs it with apt)"
     ),
     pytest.mark.timeout(240),
-]
-CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
 ]
 SHOTS = (
     Path(os.environ.get("ASV_SCREENSHOT_DIR", "")) if os.environ.get("ASV_SCREENSHOT_DIR") else None
@@ -176,7 +167,7 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
 @pytest.fixture(scope="module")
 def browser() -> Iterator[Any]:
     with playwright_api.sync_playwright() as pw:
-        b = pw.chromium.launch(executable_path=str(CHROMIUM), headless=True, args=CHROMIUM_ARGS)
+        b = launch(pw)
         yield b
         b.close()
 
