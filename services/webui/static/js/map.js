@@ -35,11 +35,14 @@ export class MapView {
     this.url = urlFn;
     this.colours = { ...DEFAULT_COLOURS, ...((config && config.edge_colours) || {}) };
     const tiles = config ? config.tiles : null;
-    const opts = { zoomControl: true, attributionControl: false, maxZoom: 22, minZoom: 1 };
+    // The attribution of the tiles' source (a fetched map's licence asks for it), no ad.
+    const attribution = tiles && typeof tiles.attribution === "string" ? tiles.attribution : "";
+    const opts = { zoomControl: true, attributionControl: !!attribution, maxZoom: 22, minZoom: 1 };
     this.map = L.map(el, opts).setView([0, 0], 2);
+    if (attribution) this.map.attributionControl.setPrefix(false);
     this.hasTiles = !!tiles;
     if (tiles) {
-      const tOpts = { maxZoom: 22, noWrap: true };
+      const tOpts = { maxZoom: 22, noWrap: true, attribution };
       if (isNum(tiles.minzoom)) {
         tOpts.minZoom = tiles.minzoom;
         this.map.setMinZoom(tiles.minzoom);
