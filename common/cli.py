@@ -6,6 +6,7 @@ what each package offers; ``common/`` imports nothing above it.
     asv status [--once S]                           live table of health/*
     asv topic list|echo|hz|pub ...                  inspect the bus
     asv topic graph [-o graph.png]                  who publishes and subscribes what
+    asv systemd install --stack FILE [--host H]     the stack as systemd units (common.systemd)
 
 Bus flags (``--vehicle``, ``--connect``, ``--wait``: ``common.bus.add_bus_args``)
 default to ``$ASV_VEHICLE`` and ``$ASV_ZENOH_CONNECT`` or the local router
@@ -27,6 +28,7 @@ COMMANDS = {
     "up": "start a supervised stack",
     "status": "live table of health/*",
     "topic": "inspect the bus: list, echo, hz, pub, graph",
+    "systemd": "the stack as systemd units: install",
 }
 
 
@@ -43,7 +45,7 @@ def parse_or_usage(
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
-    """Add ``up``, ``status`` and ``topic`` to an ``asv`` subparser set."""
+    """Add ``up``, ``status``, ``topic`` and ``systemd`` to an ``asv`` subparser set."""
     up = sub.add_parser("up", help=COMMANDS["up"])
     up.add_argument(
         "--stack",
@@ -102,6 +104,27 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     )
     tg.add_argument("-o", "--output", type=Path, default=None, help="also draw it (PNG)")
 
+    sd = sub.add_parser("systemd", help=COMMANDS["systemd"])
+    sdsub = sd.add_subparsers(dest="systemd_cmd", required=True)
+    si = sdsub.add_parser(
+        "install",
+        help="write one unit per process of the stack and asv.target",
+        description="Write asv-<process>.service per process of the stack (of --host) and "
+        "asv.target into --dest; files not written by this tool are never overwritten.",
+    )
+    si.add_argument("--stack", type=Path, required=True, help="stack TOML (or a bundled name)")
+    si.add_argument("--host", default="", help="only the processes of this host")
+    si.add_argument(
+        "--dest", type=Path, default=None, help="folder for the units (default /etc/systemd/system)"
+    )
+    si.add_argument(
+        "--asv",
+        type=Path,
+        default=None,
+        help="the asv executable the units run (default: the one beside this Python)",
+    )
+    si.add_argument("--user", default="", help="run the services as this user (default root)")
+
 
 def cmd_up(args: argparse.Namespace) -> int:
     from common.config import ConfigError
@@ -110,9 +133,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     if args.sim and args.stack:
         print("asv up: --sim and --stack are exclusive", file=sys.stderr)
         return 2
-    path = STACKS / "sim.toml" if args.sim else args.stack or STACKS / "local.toml"
-    if not path.exists() and (STACKS / f"{path}.toml").exists():
-        path = STACKS / f"{path}.toml"
+    path = stack_path(STACKS / "sim.toml" if args.sim else args.stack or STACKS / "local.toml")
     try:
         stack = load_stack(path)
     except ConfigError as e:
@@ -122,6 +143,56 @@ def cmd_up(args: argparse.Namespace) -> int:
         stack.stack.time_scale = args.time_scale
     sup = Supervisor(stack, host=args.host)
     return sup.run(duration=args.duration)
+
+
+def stack_path(path: Path) -> Path:
+    """``path``, or the bundled stack of that name (``atom`` → ``common/stacks/atom.toml``)."""
+    if not path.exists() and (STACKS / f"{path}.toml").exists():
+        return STACKS / f"{path}.toml"
+    return path
+
+
+def default_asv() -> Path:
+    """The ``asv`` executable beside this interpreter (a venv's), else the one on PATH."""
+    import shutil
+
+    beside = Path(sys.executable).parent / "asv"
+    if beside.is_file():
+        return beside.absolute()
+    found = shutil.which("asv")
+    return Path(found).absolute() if found else beside.absolute()
+
+
+def cmd_systemd(args: argparse.Namespace) -> int:
+    """``asv systemd install``: write the units, say what was written and what to run."""
+    from common import systemd
+    from common.config import ConfigError
+    from common.supervisor import load_stack
+
+    path = stack_path(args.stack)
+    asv = (args.asv or default_asv()).absolute()
+    dest = args.dest or systemd.DEFAULT_DEST
+    try:
+        stack = load_stack(path)
+        if not asv.is_file():
+            raise systemd.SystemdError(f"the asv executable {asv} does not exist (--asv)")
+        units = systemd.render(stack, path.resolve(), asv, host=args.host, user=args.user)
+        written, stale = systemd.install(units, dest)
+    except (ConfigError, systemd.SystemdError) as e:
+        print(f"asv systemd install: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:
+        print(f"asv systemd install: cannot write to {dest}: {e}", file=sys.stderr)
+        return 1
+    for p in written:
+        print(f"wrote {p}")
+    for p in stale:
+        print(f"stale (no longer in the stack, remove it): {p}")
+    if dest.resolve() != systemd.DEFAULT_DEST:
+        print(f"(the units are in {dest}: copy or link them to {systemd.DEFAULT_DEST})")
+    print("now run (as root):")
+    print(f"  systemctl daemon-reload && systemctl enable --now {systemd.TARGET}")
+    return 0
 
 
 def cmd_graph(args: argparse.Namespace, nodes: Callable[[], list[Any]]) -> int:
@@ -136,12 +207,14 @@ def cmd_graph(args: argparse.Namespace, nodes: Callable[[], list[Any]]) -> int:
 
 
 def run_command(args: argparse.Namespace, nodes: Callable[[], list[Any]] = list) -> int:
-    """Run a parsed ``up``, ``status`` or ``topic`` command; the process exit code.
+    """Run a parsed ``up``, ``status``, ``topic`` or ``systemd`` command; the exit code.
     ``nodes()`` gives the node classes for ``topic graph`` (the ``asv`` module knows them)."""
     from common import bustools
 
     if args.cmd == "up":
         return cmd_up(args)
+    if args.cmd == "systemd":
+        return cmd_systemd(args)
     if args.cmd == "topic" and args.topic_cmd == "graph":
         return cmd_graph(args, nodes)
     try:

@@ -2,8 +2,10 @@
 
 DESIGN "Bus, deployment": one router on the Atom; every service connects to it
 as a client. It listens on ``tcp/127.0.0.1:7447`` by default (loopback only;
-add the Ethernet address in the stack file or ``--listen`` for a real boat) and
-publishes its own ``health/router`` heartbeat like every service.
+a real boat adds its Ethernet and Wi-Fi addresses: ``--listen`` once per endpoint, the
+stack file's ``[stack] listen``, ``common/stacks/atom.toml``) and publishes its own
+``health/router`` heartbeat like every service; under systemd it notifies readiness and
+its watchdog with that heartbeat (``common.service``, ``common.sdnotify``).
 """
 
 from __future__ import annotations

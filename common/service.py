@@ -12,6 +12,10 @@ algorithm in plain modules. The runtime adds:
   message, measured loop rate of the main timer, counters (the service's own
   plus its subscriptions' received/dropped_bad), latency of the main loop (ms).
 - clean shutdown on SIGINT/SIGTERM; logging with service name and time.
+- systemd notification (``common.sdnotify``, when ``$NOTIFY_SOCKET`` is set, as in a
+  ``Type=notify`` unit of ``asv systemd install``): ``READY=1`` once started,
+  ``WATCHDOG=1`` with ``STATUS=`` the health after every heartbeat published (so
+  ``WatchdogSec=`` restarts a service whose heartbeat stopped), ``STOPPING=1`` on stop.
 - start order: a service started before its router runs (its timers, devices
   and failsafes work) and joins the bus when the router comes; while it has no
   router, and again while a restarted router is away, its health says
@@ -51,6 +55,7 @@ from common import clock
 from common.bus import Bus, BusConfig, BusError, Subscription, add_bus_args
 from common.config import ConfigError, load
 from common.messages import Health, Message, MessageError, Reply
+from common.sdnotify import Notifier
 
 Status = Literal["ok", "degraded", "failed"]
 Ports = dict[str, type[Message]]
@@ -167,6 +172,7 @@ class Service:
         self._started = False
         self._stopped = threading.Event()
         self._link_lost: float | None = None  # monotonic time the router went away
+        self._notify = Notifier()  # $NOTIFY_SOCKET, read at construction; off when unset
         self.wired: dict[str, set[str]] = {
             k: set() for k in ("inputs", "outputs", "serves", "calls")
         }
@@ -270,7 +276,10 @@ class Service:
 
     def _beat(self) -> None:
         self._watch_link()
-        self.bus.publish(f"health/{self.name}", self.health())
+        h = self.health()
+        self.bus.publish(f"health/{self.name}", h)
+        # Only after a heartbeat really went out: a hung heartbeat starves systemd's watchdog.
+        self._notify.watchdog(f"{h.status}: {h.message}" if h.message else h.status)
 
     def _watch_link(self) -> None:
         """Log (once per outage) when the router goes away and when it is back."""
@@ -293,16 +302,19 @@ class Service:
         if self._started:
             return
         self._started = True
-        hb = Timer("health", self.config.health_hz, self._beat, self)
-        self._timers.append(hb)
         for t in self._timers:
             t.start()
+        self._notify.ready(f"started (vehicle {self.bus.vehicle})")  # before any WATCHDOG=1
+        hb = Timer("health", self.config.health_hz, self._beat, self)
+        self._timers.append(hb)
+        hb.start()
 
     def stop(self) -> None:
         """Stop timers and subscriptions, then ``teardown`` (idempotent)."""
         if self._stopped.is_set():
             return
         self._stopped.set()
+        self._notify.stopping()
         for t in self._timers:
             t.stop()
         for s in self._subs:
@@ -311,6 +323,7 @@ class Service:
             self.teardown()
         except Exception:  # noqa: BLE001
             self.log.exception("teardown failed")
+        self._notify.close()
 
     def wait(self, timeout: float | None = None) -> bool:
         """Block until ``stop()``; True when stopped."""

@@ -8,6 +8,8 @@ A stack file is TOML (documented in ``docs/architecture.md``, example in
     description = "heron"               # ASV_VEHICLE_DESCRIPTION (common/vehicles/heron.toml)
     router = "tcp/127.0.0.1:7447"       # the router listens here, children connect here
     start_router = true                 # start `asv run router` first
+    listen = []                         # the router's endpoints (default [router]; must
+                                        # include it): e.g. loopback + Ethernet + Wi-Fi
     time_scale = 1.0                    # ASV_TIME_SCALE; ASV_EPOCH is set for all
     backoff_s = 0.5                     # first restart delay, doubled per quick crash
     backoff_max_s = 30.0
@@ -25,6 +27,12 @@ A stack file is TOML (documented in ``docs/architecture.md``, example in
     env = {}                            # extra environment for this child
     host = "atom"                       # started only by `asv up --host atom` (or no --host)
     restart = "always"                  # always | on-failure | never
+
+An ``asv run NAME`` child runs as ``asv run NAME --vehicle V --connect ROUTER [--config
+ABS] ARGS``, the router as ``asv run router --vehicle V --listen EP ...``, with the stack's
+environment (:func:`launches`, :func:`stack_env`: the one definition ``asv systemd
+install`` writes into units too, ``common.systemd``). ``NOTIFY_SOCKET`` (and the watchdog
+variables) of a supervisor systemd started are not passed on.
 
 Children run in their own process group, their output is prefixed with their
 name, a child that exits is restarted with exponential backoff (what is left of
@@ -88,7 +96,11 @@ class StackSection:
     """The vehicle description (``common/vehicles/<name>.toml``, ``common.vehicle``) every
     child reads its geometry from (``ASV_VEHICLE_DESCRIPTION``)."""
     router: str = DEFAULT_ROUTER
+    """The endpoint every child connects to (``--connect``, ``ASV_ZENOH_CONNECT``)."""
     start_router: bool = True
+    listen: list[str] = field(default_factory=list)
+    """The started router's listen endpoints (``--listen`` each); empty = ``[router]``.
+    When given it must include ``router`` (the children connect there)."""
     time_scale: float = 1.0
     backoff_s: float = 0.5
     backoff_max_s: float = 30.0
@@ -115,6 +127,11 @@ class Stack:
             raise ValueError("a process is named 'router' while start_router = true")
         if self.stack.time_scale <= 0:
             raise ValueError(f"stack.time_scale must be > 0, got {self.stack.time_scale}")
+        if self.stack.listen and self.stack.router not in self.stack.listen:
+            raise ValueError(
+                f"stack.listen {self.stack.listen} does not include stack.router "
+                f"{self.stack.router!r}, where the children connect"
+            )
 
 
 def load_stack(path: str | Path) -> Stack:
@@ -138,6 +155,79 @@ def load_stack(path: str | Path) -> Stack:
 def asv_command(*args: str) -> list[str]:
     """The command line of ``asv ARGS`` with this interpreter (works without PATH)."""
     return [sys.executable, "-m", "asv_cli", *args]
+
+
+# The service manager's notification variables (``common.sdnotify``): they belong to the
+# process systemd started (``asv up`` itself), never to its children.
+_NOT_INHERITED = ("NOTIFY_SOCKET", "WATCHDOG_USEC", "WATCHDOG_PID")
+
+
+@dataclass
+class Launch:
+    """One process of a stack as it is started, by the supervisor (which lays ``env`` over
+    its own inherited environment) or by a systemd unit (``common.systemd``)."""
+
+    spec: ProcessSpec
+    argv: list[str]
+    env: dict[str, str]
+    """What the stack sets (``[env]``, the clock, vehicle, description, router, the
+    process's own ``env``): the environment on top of the inherited one."""
+
+
+def stack_env(stack: Stack, epoch: float | None) -> dict[str, str]:
+    """The environment a stack gives every child: its ``[env]``, then ``ASV_EPOCH``
+    (``epoch``, Unix s; left out when None), ``ASV_TIME_SCALE``, ``ASV_VEHICLE``,
+    ``ASV_VEHICLE_DESCRIPTION``, ``ASV_ZENOH_CONNECT`` (the router) and
+    ``PYTHONUNBUFFERED=1`` unless ``[env]`` sets it."""
+    s = stack.stack
+    env = dict(stack.env)
+    if epoch is not None:
+        env[clock.ENV_EPOCH] = repr(float(epoch))
+    env[clock.ENV_SCALE] = repr(float(s.time_scale))
+    env[ENV_VEHICLE] = s.vehicle
+    env[ENV_DESCRIPTION] = s.description
+    env[ENV_CONNECT] = s.router
+    env.setdefault("PYTHONUNBUFFERED", "1")
+    return env
+
+
+def router_listen(stack: Stack) -> list[str]:
+    """The started router's listen endpoints: ``stack.listen``, else ``[stack.router]``."""
+    return list(stack.stack.listen) or [stack.stack.router]
+
+
+def launches(
+    stack: Stack, host: str = "", epoch: float | None = None, asv: list[str] | None = None
+) -> list[Launch]:
+    """Every process the stack starts (on ``host``: its processes and the host-less ones;
+    "" = all), the router first when ``start_router``: its command line and environment.
+
+    ``asv`` is the command prefix of ``asv`` (default :func:`asv_command`'s, this
+    interpreter; a systemd unit gives the absolute path of the ``asv`` executable). An
+    ``asv run NAME`` process gets ``--vehicle`` and ``--connect`` (the stack's router),
+    then ``--config`` (absolute) and its ``args``; the router ``--vehicle`` and one
+    ``--listen`` per endpoint; a ``cmd`` process runs as written."""
+    prefix = list(asv) if asv is not None else asv_command()
+    s = stack.stack
+    env = stack_env(stack, epoch)
+    out: list[Launch] = []
+    if s.start_router:
+        argv = [*prefix, "run", "router", "--vehicle", s.vehicle]
+        for ep in router_listen(stack):
+            argv += ["--listen", ep]
+        out.append(Launch(ProcessSpec(name="router", run="router"), argv, dict(env)))
+    for p in stack.process:
+        if host and p.host and p.host != host:
+            continue
+        if p.cmd:
+            argv = list(p.cmd)
+        else:
+            argv = [*prefix, "run", p.run, "--vehicle", s.vehicle, "--connect", s.router]
+        if p.config:
+            argv += ["--config", str(stack.base / p.config)]
+        argv += p.args
+        out.append(Launch(p, argv, {**env, **p.env}))
+    return out
 
 
 _PR_SET_PDEATHSIG = 1
@@ -243,31 +333,13 @@ class Supervisor:
 
     def __init__(self, stack: Stack, host: str = "", epoch: float | None = None) -> None:
         self.stack = stack
-        s = stack.stack
-        env = dict(os.environ)
-        env.update(stack.env)
         env_epoch = os.environ.get(clock.ENV_EPOCH)
         self.epoch = epoch if epoch is not None else float(env_epoch or time.time())
-        env[clock.ENV_EPOCH] = repr(self.epoch)
-        env[clock.ENV_SCALE] = repr(float(s.time_scale))
-        env[ENV_VEHICLE] = s.vehicle
-        env[ENV_DESCRIPTION] = s.description
-        env[ENV_CONNECT] = s.router
-        env.setdefault("PYTHONUNBUFFERED", "1")
-        self.children: list[Child] = []
-        if s.start_router:
-            spec = ProcessSpec(name="router", run="router")
-            self.children.append(
-                Child(spec, asv_command("run", "router", "--listen", s.router), env)
-            )
-        for p in stack.process:
-            if host and p.host and p.host != host:
-                continue
-            argv = list(p.cmd) if p.cmd else asv_command("run", p.run)
-            if p.config:
-                argv += ["--config", str(stack.base / p.config)]
-            argv += p.args
-            self.children.append(Child(p, argv, {**env, **p.env}))
+        inherited = {k: v for k, v in os.environ.items() if k not in _NOT_INHERITED}
+        self.children: list[Child] = [
+            Child(ln.spec, ln.argv, {**inherited, **ln.env})
+            for ln in launches(stack, host=host, epoch=self.epoch)
+        ]
         self._stop = threading.Event()
 
     def child(self, name: str) -> Child:
