@@ -14,6 +14,7 @@ offers; the one module above every package (``common/`` imports nothing above it
     asv executor report STATE_DIR          the mission report            (services.executor.cli)
     asv tiles build|fetch ...              dashboard base-map tiles      (offline.tiles.cli)
     asv mission report STATE_DIR           the same (the issue's name; ALIASES)
+    asv mission run POLICY --sim ...       a whole mission against the sim (sim.mission)
     asv demo                               the main job (see README)
 
 Bus flags (``--vehicle``, ``--connect``, ``--wait``) default to ``$ASV_VEHICLE`` and
@@ -42,7 +43,7 @@ SERVICES = (
 # `asv GROUP ...` → MODULE.main(argv): each package's own tool group, imported when asked for.
 GROUPS = {
     "mission": ("mission.cli", "offline mission planning: water, build, solve, show, bench, eval"),
-    "sim": ("sim.cli", "simulator tools: render camera frames, depth and masks"),
+    "sim": ("sim.cli", "simulator tools: render frames; run a mission (asv mission run)"),
     "perception": ("offline.perception.cli", "water segmentation: train, eval, audit, export"),
     "controller": ("offline.controller.cli", "thrust-model calibration against a boat or the sim"),
     "map": ("services.mapper.cli", "occupancy grid: snapshot to PNG and .npz"),
@@ -51,9 +52,10 @@ GROUPS = {
     "tiles": ("offline.tiles.cli", "base-map tiles for the dashboard: build from a GeoTIFF, fetch"),
 }
 
-# `asv GROUP SUB ...` served by another group's module: `mission/` may not import a service,
-# so the mission report (the executor's) is routed here, above every package.
-ALIASES = {("mission", "report"): "executor"}
+# `asv GROUP SUB ...` served by another group's module: `mission/` may not import a service
+# or the simulator, so the mission report (the executor's) and the mission run (the
+# simulator's) are routed here, above every package.
+ALIASES = {("mission", "report"): "executor", ("mission", "run"): "sim"}
 
 
 def entry_point(name: str) -> Callable[[list[str]], int] | None:
@@ -115,6 +117,17 @@ def build_parser() -> argparse.ArgumentParser:
     )
     demo.add_argument("--out", default="out", help="folder for the demo's files (default out/)")
     demo.add_argument("--stack", default=None, help="stack file (default: the bundled sim.toml)")
+    demo.add_argument(
+        "--mission",
+        choices=("quick", "full", "none"),
+        default="quick",
+        help="the mission the demo runs against the simulator: quick (start to T4 and back, "
+        "~11 min at 2x), full (the whole example lake, ~70 min at 2x) or none (the stack "
+        "for --duration s)",
+    )
+    demo.add_argument(
+        "--time-scale", type=float, default=2.0, help="clock s per wall s of the mission (2)"
+    )
     return ap
 
 
@@ -135,10 +148,11 @@ def cmd_run(argv: list[str]) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    """The main job so far: the offline pipeline on the bundled example lake (probability
-    raster → graph → exact policy → pictures, ``mission.demo``), then the bundled simulator
-    stack (``stacks/sim.toml``: router, simulator, vehicle bridge, controller, perception,
-    sonar, mapper) for ``--duration`` seconds, ``asv status`` and a map snapshot.
+    """The main job: the offline pipeline on the bundled example lake (probability raster
+    → graph → exact policy → pictures, ``mission.demo``) and its base-map tiles, then a
+    mission against the simulator (``--mission quick``, the default, or ``full``: see
+    :func:`_demo_mission`), or with ``--mission none`` the bundled simulator stack
+    (``stacks/sim.toml``) for ``--duration`` seconds, ``asv status`` and a map snapshot.
 
     The stack runs on free loopback ports with a random vehicle id (so the demo runs
     beside ``asv up --sim`` or another demo); ``--stack FILE`` runs that file as it is."""
@@ -164,6 +178,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
         return 2
     print_summary(res)
     tiles = _demo_tiles(out)
+    if args.mission != "none" and not args.stack:
+        return _demo_mission(args, out, res.policy, tiles)
     try:
         if args.stack:
             stack = load_stack(Path(args.stack))
@@ -214,6 +230,35 @@ def cmd_demo(args: argparse.Namespace) -> int:
                 print(f"asv demo: {e}", file=sys.stderr)
                 rc = rc or 1
         return rc
+
+
+def _demo_mission(args: argparse.Namespace, out: Path, full: Path, tiles: Path | None) -> int:
+    """The demo's second half: ``asv mission run`` of the example lake's policy (``full``)
+    or of its quick lake (start → T4 → start) against the bundled scenario (rocks, a log,
+    weeds, wind, tree cover at the launch); the report in ``out/mission``."""
+    from mission.demo import quick_policy
+    from sim.mission import MissionRunError, run_mission, summary
+
+    policy = full if args.mission == "full" else quick_policy(out)
+    print(
+        f"== 2/2 onboard: the {args.mission} mission ({policy.name}) against the simulator "
+        f"at {args.time_scale:g}x, report in {out / 'mission'}",
+        flush=True,
+    )
+    try:
+        run = run_mission(
+            policy,
+            out / "mission",
+            scenario="example",
+            time_scale=args.time_scale,
+            tiles=tiles,
+            out=sys.stdout,
+        )
+    except MissionRunError as e:
+        print(f"asv demo: {e}", file=sys.stderr)
+        return 1
+    print(summary(run), flush=True)
+    return 0 if run.report.get("completed") else 1
 
 
 def _demo_tiles(out: Path) -> Path | None:

@@ -120,3 +120,15 @@ def print_summary(res: DemoResult, file: TextIO | None = None) -> None:
     ]
     lines += [f"   warning    {w}" for w in s["warnings"]]
     print("\n".join(lines), file=file or sys.stdout, flush=True)
+
+
+QUICK = EXAMPLE / "quick.graph.json"
+"""The quick lake: the example lake's start and T4 (295 m apart) only, for a short demo."""
+
+
+def quick_policy(out: str | Path) -> Path:
+    """Solve the quick lake into ``out/example-lake-quick.policy.json``; its path."""
+    g = MissionGraph.load(QUICK)
+    path = Path(out) / "example-lake-quick.policy.json"
+    atomic_write_json(path, policy_document(g, solve(g)))
+    return path

@@ -1,6 +1,9 @@
-"""``asv sim ...``: offline simulator tools.
+"""``asv sim ...``: simulator tools.
 
     asv sim render [--scenario FILE] [--n N] [--seed S] [--near-shore F] -o DIR
+    asv sim run POLICY [--sim] [--scenario FILE] [--time-scale N] [--report DIR]
+                [--dashboard HOST:PORT] [--services a,b,...] [--timeout S]
+                (also ``asv mission run``: :mod:`sim.mission`)
 
 ``render`` writes ``N`` stereo frames of the scenario's lake from poses along the mission
 graph's edges and near its shore (a fraction ``F``, default 0.5), for training sets and
@@ -24,7 +27,9 @@ from tqdm import tqdm
 
 from common.config import ConfigError
 from common.fileio import atomic_write_bytes, atomic_write_json
+from mission.policy import Policy
 from sim.camera import StereoCamera, poses_along_edges, poses_near_shore
+from sim.mission import SERVICES, MissionRunError, run_mission, summary
 from sim.scenario import load_scenario
 from sim.world import build_world
 
@@ -81,7 +86,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--near-shore", type=float, default=0.5, help="fraction of near-shore poses")
     r.add_argument("-o", "--out", type=Path, required=True, help="output folder")
+    m = sub.add_parser("run", help="execute a policy against the simulator (asv mission run)")
+    m.add_argument("policy", type=Path, help="policy file (*.policy.json)")
+    m.add_argument("--sim", action="store_true", help="against the simulator (the only way yet)")
+    m.add_argument("--scenario", default="example", help="scenario TOML (default: example)")
+    m.add_argument("--time-scale", type=float, default=4.0, help="clock s per wall s (4)")
+    m.add_argument("--report", type=Path, default=Path("out/mission"), help="report folder")
+    m.add_argument("--dashboard", default=None, help="webui HOST:PORT (default: a free port)")
+    m.add_argument(
+        "--services", default=",".join(SERVICES), help="onboard services (comma-separated)"
+    )
+    m.add_argument("--timeout", type=float, default=None, help="wall s before giving up")
     a = ap.parse_args(argv)
+    if a.cmd == "run":
+        return cmd_run(a)
     if a.n < 1 or not 0.0 <= a.near_shore <= 1.0:
         print("asv sim render: --n must be >= 1 and --near-shore in [0, 1]", file=sys.stderr)
         return 2
@@ -93,6 +111,42 @@ def main(argv: Sequence[str] | None = None) -> int:
     doc = render(a.scenario, a.n, a.out, a.seed, a.near_shore)
     print(f"wrote {len(doc['frames'])} frames to {a.out}", file=sys.stderr)
     return 0
+
+
+def cmd_run(a: argparse.Namespace) -> int:
+    """``asv sim run`` / ``asv mission run``: exit 0 only when the mission completed."""
+    from mission.policy import PolicyError
+
+    services = [s.strip() for s in a.services.split(",") if s.strip()]
+    unknown = sorted(set(services) - set(SERVICES))
+    if unknown or "executor" not in services:
+        why = f"unknown services {unknown}" if unknown else "the executor is needed"
+        print(f"asv mission run: {why} (known: {', '.join(SERVICES)})", file=sys.stderr)
+        return 2
+    if not 0 < a.time_scale <= 16:
+        print("asv mission run: --time-scale must be in (0, 16]", file=sys.stderr)
+        return 2
+    try:
+        Policy.load(a.policy)
+        load_scenario(None if a.scenario == "example" else a.scenario)
+    except (PolicyError, ConfigError, OSError) as e:
+        print(f"asv mission run: {e}", file=sys.stderr)
+        return 2
+    try:
+        res = run_mission(
+            a.policy,
+            a.report,
+            scenario=a.scenario,
+            time_scale=a.time_scale,
+            services=services,
+            timeout_s=a.timeout,
+            dashboard=a.dashboard,
+        )
+    except MissionRunError as e:
+        print(f"asv mission run: {e}", file=sys.stderr)
+        return 1
+    print(summary(res))
+    return 0 if res.report.get("completed") else 1
 
 
 if __name__ == "__main__":

@@ -1,7 +1,8 @@
-"""``asv demo`` end to end (what ``make demo`` runs): the offline pipeline on the example
-lake, then the bundled simulator stack's processes (``common/stacks/sim.toml``) on free
-loopback ports with a random vehicle id (so it runs beside ``asv up --sim`` and beside a
-parallel test run), the status table and a map snapshot."""
+"""``asv demo --mission none``: the offline pipeline on the example lake, then the bundled
+simulator stack's processes (``common/stacks/sim.toml``) on free loopback ports with a
+random vehicle id (so it runs beside ``asv up --sim`` and beside a parallel test run),
+the status table and a map snapshot. ``make demo`` itself (the quick mission, ~11 min) is
+tests/integration/test_demo_mission.py's, in ``make test-mission``."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ ONBOARD = ("sim", "vehicle", "perception", "sonar", "mapper", "planner", "webui"
 
 def test_asv_demo_plans_runs_the_sim_stack_and_maps(tmp_path) -> None:  # noqa: ANN001
     out = tmp_path / "out"
-    r = run_asv("demo", "--duration", "10", "--out", str(out), timeout=240.0)
+    r = run_asv("demo", "--mission", "none", "--duration", "10", "--out", str(out), timeout=240.0)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "router tcp/127.0.0.1:7447" not in r.stdout and "vehicle heron" not in r.stdout
     for f in ("example-lake.graph.json", "example-lake.policy.json", "example-lake.policy.png"):

@@ -1,0 +1,61 @@
+"""``asv mission run`` (sim/mission.py) without running a mission: the refusals before
+anything starts, and the watch's progress line from executor messages on a memory bus.
+The whole run is tests/integration/test_demo_mission.py's (``make test-mission``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from support.executor_policies import tiny, write_policy
+from support.helpers import run_asv, wait_for
+
+from common.bus import Bus
+from common.messages import ExecutorState, Health
+from sim.mission import MissionWatch
+
+
+def test_mission_run_refuses_bad_input_before_starting_anything(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.policy.json"
+    bad.write_text("{}")
+    r = run_asv("mission", "run", str(bad), "--sim", "--report", str(tmp_path / "r"))
+    assert r.returncode == 2 and "bad.policy.json" in r.stderr
+    good = write_policy(tmp_path / "p.policy.json", tiny())
+    r = run_asv("mission", "run", str(good), "--sim", "--services", "vehicle,teleporter")
+    assert r.returncode == 2 and "teleporter" in r.stderr
+    r = run_asv("mission", "run", str(good), "--sim", "--services", "vehicle,controller")
+    assert r.returncode == 2 and "executor" in r.stderr
+    r = run_asv("mission", "run", str(good), "--sim", "--time-scale", "0")
+    assert r.returncode == 2 and "time-scale" in r.stderr
+    r = run_asv("mission", "run", str(good), "--sim", "--scenario", str(tmp_path / "no.toml"))
+    assert r.returncode == 2 and "no.toml" in r.stderr
+    assert not (tmp_path / "r").exists()
+
+
+def test_the_watch_reports_progress_and_the_end() -> None:
+    bus = Bus.memory()
+    try:
+        w = MissionWatch(bus)
+        assert "waiting" in w.progress(3, 0.0)
+        bus.publish(
+            "health/executor",
+            Health(status="ok", message="", loop_hz=5.0, counters={"distance_m": 412, "pid": 7},
+                   latency_ms=1.0),
+        )  # fmt: skip
+        bus.publish(
+            "executor/state",
+            ExecutorState(policy_node="3", phase="sampling", visited=[1, 2], edges=["T", "A"],
+                          timer_left_s=0.0, last_event="sampling at T2", paused=True),
+        )  # fmt: skip
+        assert wait_for(lambda: w.state() is not None and "executor" in w.health, 5.0)
+        line = w.progress(3, 1234.0)
+        assert "sampling (paused): sampling at T2" in line
+        assert "sampled 2/3" in line and "412 m" in line and "edges TA" in line
+        assert not w.ended.is_set() and w.pid("executor") == 7
+        bus.publish(
+            "executor/state",
+            ExecutorState(policy_node="9", phase="done", visited=[1, 2, 3], edges=["T", "T"],
+                          timer_left_s=0.0, last_event="mission done"),
+        )  # fmt: skip
+        assert w.ended.wait(5.0)
+    finally:
+        bus.close()
