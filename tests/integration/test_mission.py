@@ -40,8 +40,6 @@ import json
 import math
 import os
 import signal
-import threading
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -51,17 +49,10 @@ from support.polyline import dist_and_progress
 
 from common import clock
 from common.fileio import atomic_write_json
-from common.messages import (
-    ExecutorCommand,
-    ExecutorEvent,
-    ExecutorState,
-    Health,
-    SimTruth,
-    VehicleCommand,
-)
 from mission.graph import MissionGraph
 from mission.pcctp import solve
 from mission.policy import policy_document
+from sim.mission import MissionWatch, wait_until
 from sim.stack import SimStack
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -105,90 +96,6 @@ def branch_cost(policy: dict, letters: str) -> float:
     return cost
 
 
-@dataclass
-class Mission:
-    """The test's side of the bus: executor state and events, sim/truth, health."""
-
-    bus: object
-    lock: threading.Lock = field(default_factory=threading.Lock)
-    states: list[tuple[int, ExecutorState]] = field(default_factory=list)  # (executor pid, msg)
-    events: list[ExecutorEvent] = field(default_factory=list)
-    truth: list[SimTruth] = field(default_factory=list)
-    health: dict[str, Health] = field(default_factory=dict)
-    contacts: list[tuple[str, float, float]] = field(default_factory=list)  # (phase, x, y)
-    ended: threading.Event = field(default_factory=threading.Event)  # phase done / aborted
-
-    def __post_init__(self) -> None:
-        b = self.bus
-        b.subscribe(ExecutorState.TOPIC, self._on_state, latest_only=False)  # type: ignore[attr-defined]
-        b.subscribe(ExecutorEvent.TOPIC, self._on_event, latest_only=False)  # type: ignore[attr-defined]
-        b.subscribe(SimTruth.TOPIC, self._on_truth, latest_only=False)  # type: ignore[attr-defined]
-        for s in ("sim", *SERVICES):
-            b.subscribe(f"health/{s}", lambda m, s=s: self._on_health(s, m), msg_type=Health)  # type: ignore[attr-defined]
-
-    def _on_state(self, m: ExecutorState) -> None:
-        with self.lock:
-            self.states.append((self.pid(), m))
-        if m.phase in ("done", "aborted"):
-            self.ended.set()
-
-    def _on_event(self, m: ExecutorEvent) -> None:
-        with self.lock:
-            self.events.append(m)
-
-    def _on_truth(self, m: SimTruth) -> None:
-        with self.lock:
-            if self.truth and m.collisions > self.truth[-1].collisions:
-                phase = self.states[-1][1].phase if self.states else "-"
-                self.contacts.append((phase, m.x, m.y))
-            self.truth.append(m)
-
-    def _on_health(self, s: str, m: Health) -> None:
-        with self.lock:
-            self.health[s] = m
-
-    def pid(self) -> int:
-        h = self.health.get("executor")
-        return int(h.counters.get("pid", 0)) if h is not None else 0
-
-    def state(self) -> ExecutorState | None:
-        with self.lock:
-            return self.states[-1][1] if self.states else None
-
-    def command(self, op: str) -> bool:
-        r = self.bus.query(ExecutorCommand.TOPIC, ExecutorCommand(op=op), timeout=5.0)  # type: ignore[attr-defined]
-        return bool(r.ok)
-
-    def arm(self) -> None:
-        def ok(**kw) -> bool:  # noqa: ANN003
-            return self.bus.query(VehicleCommand.TOPIC, VehicleCommand(**kw), timeout=5.0).ok  # type: ignore[attr-defined]
-
-        assert wait_for(lambda: self.truth, 60.0), f"no sim/truth in 60 s; {self.said()}"
-        assert wait_for(lambda: ok(op="arm"), 60.0, step=0.5), f"could not arm; {self.said()}"
-        assert wait_for(lambda: ok(op="mode", mode="MANUAL"), 20.0, step=0.5), self.said()
-
-    def said(self) -> str:
-        with self.lock:
-            t = self.truth[-1] if self.truth else None
-            s = self.states[-1][1] if self.states else None
-            ev = [f"{e.kind}: {e.text}" for e in self.events[-6:]]
-            hs = {k: f"{v.status}: {v.message or '-'}" for k, v in self.health.items()}
-        where = (
-            "no sim/truth"
-            if t is None
-            else (f"boat at ({t.x:.0f}, {t.y:.0f}) v {t.v:.2f} collisions {t.collisions}")
-        )
-        st = (
-            "no executor/state"
-            if s is None
-            else (
-                f"phase {s.phase} node {s.policy_node} visited {s.visited} edges "
-                f"{''.join(s.edges)} timer {s.timer_left_s:.0f} s"
-            )
-        )
-        return f"{where}; {st}; last events {ev}; health {hs}"
-
-
 def solved_policy(tmp_path: Path) -> tuple[Path, dict]:
     g = MissionGraph.load(GRAPH)
     doc = policy_document(g, solve(g))
@@ -204,7 +111,9 @@ def wall_timeout(doc: dict, letters: str) -> float:
     return 3.0 * clock_s / SCALE + 120.0
 
 
-def fly(tmp_path: Path, scenario: str, kill_during_attempt: bool) -> tuple[Mission, dict, dict]:
+def fly(
+    tmp_path: Path, scenario: str, kill_during_attempt: bool
+) -> tuple[MissionWatch, dict, dict]:
     """Run one mission; returns the recorder, the policy document and the report."""
     policy, doc = solved_policy(tmp_path)
     state_dir = tmp_path / "state"
@@ -215,9 +124,9 @@ def fly(tmp_path: Path, scenario: str, kill_during_attempt: bool) -> tuple[Missi
         time_scale=SCALE,
         args={"executor": ["--policy", str(policy), "--state-dir", str(state_dir)]},
     ) as st:
-        m = Mission(st.client())
-        m.arm()
-        assert wait_for(lambda: m.command("start"), 60.0, step=0.5), m.said()
+        m = MissionWatch(st.client(), SERVICES)
+        m.arm(wait_until)
+        m.start(wait_until)
         if kill_during_attempt:
             kill_and_resume(m)
         m.ended.wait(wall_timeout(doc, world))
@@ -239,7 +148,7 @@ def fly(tmp_path: Path, scenario: str, kill_during_attempt: bool) -> tuple[Missi
     return m, doc, report
 
 
-def kill_and_resume(m: Mission) -> None:
+def kill_and_resume(m: MissionWatch) -> None:
     """SIGKILL the executor KILL_AFTER_S into the strait's attempt; it must come back
     (another pid) and resume the attempt with its timer's elapsed time kept."""
     attempt_s = KILL_AFTER_S * 40 / SCALE + 600.0  # wall s to reach the strait
@@ -274,7 +183,7 @@ def kill_and_resume(m: Mission) -> None:
     assert any(e.kind == "resumed" for e in m.events), [e.kind for e in m.events]
 
 
-def check_report(m: Mission, doc: dict, report: dict, world: str) -> None:
+def check_report(m: MissionWatch, doc: dict, report: dict, world: str) -> None:
     g = doc["graph"]
     targets = set(g["targets"])
     reachable = targets if world[STRAIT] == "T" else targets - {T1}
