@@ -196,7 +196,7 @@ class PerceptionNode(Service):
             self.count("no_depth")
         f = res.fields
         msg = Waterline(rows=f.rows, state=f.state, points=f.points, stamp=left.stamp)
-        self.publish(Waterline.TOPIC, msg)
+        # Health first, then the output: whoever sees the waterline sees the health of it.
         lat = (now + (time.perf_counter() - t0) - left.stamp) * 1e3
         self.report_latency(lat)
         self.count("frames")
@@ -207,6 +207,7 @@ class PerceptionNode(Service):
         self.counters["free_columns"] = int(np.count_nonzero(f.state == FREE))
         self.counters["depth_columns"] = f.depth_columns
         self.set_status("ok", "" if res.depth_used else "no depth: flat-water ray only")
+        self.publish(Waterline.TOPIC, msg)
         return msg
 
 

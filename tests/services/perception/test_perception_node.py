@@ -251,16 +251,25 @@ def test_real_model_on_a_rendered_frame(memory_bus: Bus, camera, frame) -> None:
         r.close()
 
 
-def test_timer_processes_live_frames(rig: Rig, camera, frame) -> None:
-    rig.node.start()
+def test_timer_processes_live_frames(memory_bus: Bus, camera, frame) -> None:
+    # The node's own 10 Hz timer (not step()) at the wall clock. A frame older than stale_s
+    # is (rightly) dropped, so a generous stale_s keeps a loaded machine (make test-stress:
+    # a CPU burner on every core) from turning every frame stale before the timer runs.
+    cfg = PerceptionConfig(vehicle_description="heron-sim", stale_s=30.0)
+    rig = Rig(memory_bus, TruthSegmenter(frame.water), cfg)
+    try:
+        rig.node.start()
 
-    def fresh_frame_processed() -> bool:
-        # A frame older than stale_s is (rightly) dropped, so keep sending fresh ones
-        # until the running timer has turned one into a waterline.
-        t = clock.now()
-        rig.send(camera, frame, t)
-        return poll(lambda: any(w.stamp == t for w in rig.out), 0.6)
+        def fresh_frame_processed() -> bool:
+            t = clock.now()
+            rig.send(camera, frame, t)
+            return poll(lambda: any(w.stamp == t for w in rig.out), 10.0)
 
-    wait_for(fresh_frame_processed, 10.0)
-    h = rig.node.health()
-    assert h.status == "ok" and 0.0 < h.latency_ms < 1000.0
+        assert wait_for(fresh_frame_processed, 120.0), (
+            f"no frame processed by the timer; counters {rig.counters()}"
+        )
+        h = rig.node.health()
+        assert h.status == "ok", h.message
+        assert 0.0 < h.latency_ms < cfg.stale_s * 1e3
+    finally:
+        rig.close()
