@@ -85,6 +85,7 @@ class MissionWatch:
     ended: threading.Event = field(default_factory=threading.Event)
 
     def __post_init__(self) -> None:
+        self._truth_cv = threading.Condition(self.lock)
         b = self.bus
         b.subscribe(ExecutorState.TOPIC, self._on_state, latest_only=False)  # type: ignore[attr-defined]
         b.subscribe(ExecutorEvent.TOPIC, self._on_event, latest_only=False)  # type: ignore[attr-defined]
@@ -107,6 +108,15 @@ class MissionWatch:
                 phase = self.states[-1][1].phase if self.states else "-"
                 self.contacts.append((phase, m.x, m.y))
             self.truth.append(m)
+            self._truth_cv.notify_all()
+
+    def wait_truth(self, pred: Callable[[SimTruth], bool], timeout: float) -> bool:
+        """Wait (on ``sim/truth`` arrivals, at most ``timeout`` wall s) until ``pred`` holds
+        for the latest ``sim/truth``."""
+        with self._truth_cv:
+            return self._truth_cv.wait_for(
+                lambda: bool(self.truth) and pred(self.truth[-1]), timeout=timeout
+            )
 
     def _on_health(self, topic: str, m: Health) -> None:
         with self.lock:
@@ -126,7 +136,7 @@ class MissionWatch:
 
     def arm(self, wait: Callable[[Callable[[], bool], float], bool]) -> None:
         """Arm and set MANUAL (retrying while the autopilot link comes up)."""
-        if not wait(lambda: bool(self.truth), 60.0):
+        if not self.wait_truth(lambda _t: True, 60.0):
             raise MissionRunError(f"no sim/truth in 60 s; {self.said()}")
         if not wait(lambda: self.query("vehicle/command", VehicleCommand(op="arm")), 60.0):
             raise MissionRunError(f"could not arm; {self.said()}")
@@ -177,8 +187,9 @@ class MissionWatch:
 
 
 def wait_until(pred: Callable[[], bool], timeout: float, step: float = 0.5) -> bool:
-    """Poll ``pred`` every ``step`` wall s (a bus query each time: not a busy loop) until
-    it is true or ``timeout`` wall s passed."""
+    """Retry ``pred`` (a bus query: arm, mode, start, answered refused until the autopilot
+    link and the executor are up) every ``step`` wall s until it is true or ``timeout``
+    wall s passed."""
     end = time.monotonic() + timeout
     while True:
         if pred():
@@ -271,12 +282,11 @@ def run_mission(
         if ended:  # the boat comes to rest on its hold before the stack stops
             home = pol.graph.xy[pol.graph.start] if pol.graph.xy is not None else None
 
-            def at_rest() -> bool:
-                t = watch.truth[-1]
+            def at_rest(t: SimTruth) -> bool:
                 near = home is None or math.hypot(t.x - home[0], t.y - home[1]) < 15.0
                 return abs(t.v) < 0.2 and near
 
-            wait_until(at_rest, settle_s / time_scale + 10.0, step=0.2)
+            watch.wait_truth(at_rest, settle_s / time_scale + 10.0)
         print(watch.progress(n_targets, (time.monotonic() - c0) * time_scale), file=out)
         said = watch.said()
     files = write_report(report_dir, policy)

@@ -353,18 +353,16 @@ def create_app(backend: Backend, static_dir: Path = STATIC) -> FastAPI:
         rev, policy_rev, vehicles_rev = 0, -1, fleet.vehicles_revision
         reader = asyncio.create_task(_drain(websocket))
 
-        def pending_changes(vid: str, rev: int, policy_rev: int) -> bool:
-            with fleet.read(vid) as v:
-                return v is not None and (
-                    v.store.revision != rev or v.policy_revision != policy_rev
-                )
+        def behind(v: VehicleView) -> bool:
+            """The vehicle changed after what this client was last sent."""
+            return v.store.revision != rev or v.policy_revision != policy_rev
 
         def pending() -> tuple[str, int, int] | None:
             """What this client has not seen yet, as (JSON text, revision, policy revision);
             None when nothing changed. Clients at the same revisions share one encoding."""
             with fleet.read(vid) as v:
                 assert v is not None
-                if rev == v.store.revision and policy_rev == v.policy_revision:
+                if not behind(v):
                     return None
                 key = (vid, rev, v.store.revision, policy_rev, v.policy_revision)
                 text = encoded.get(key)
@@ -398,8 +396,9 @@ def create_app(backend: Backend, static_dir: Path = STATIC) -> FastAPI:
                     out = {"type": "vehicles", "vehicles": fleet.vehicles(backend.now())}
                     await websocket.send_text(json.dumps(out, allow_nan=False))
                 wake.clear()
-                if pending_changes(vid, rev, policy_rev):
-                    continue  # changed while we were sending
+                with fleet.read(vid) as v:
+                    if v is not None and behind(v):
+                        continue  # changed while we were sending
                 waiter = asyncio.create_task(wake.wait())
                 await asyncio.wait({waiter, reader}, timeout=1.0, return_when="FIRST_COMPLETED")
                 waiter.cancel()

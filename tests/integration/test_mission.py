@@ -49,6 +49,7 @@ from support.polyline import dist_and_progress
 
 from common import clock
 from common.fileio import atomic_write_json
+from common.messages import SimTruth
 from mission.graph import MissionGraph
 from mission.pcctp import solve
 from mission.policy import policy_document
@@ -136,11 +137,10 @@ def fly(
         # sigma 3 m, is where the boat is held, so HOME_WITHIN_M is 4 sigma).
         home = doc["graph"]["xy"][doc["graph"]["start"]]
 
-        def at_home() -> bool:
-            t = m.truth[-1]
+        def at_home(t: SimTruth) -> bool:
             return abs(t.v) < 0.2 and math.hypot(t.x - home[0], t.y - home[1]) <= HOME_WITHIN_M
 
-        assert wait_for(at_home, SETTLE_S / SCALE + 30.0, step=0.2), f"not home; {m.said()}"
+        assert m.wait_truth(at_home, SETTLE_S / SCALE + 30.0), f"not home; {m.said()}"
     r = run_asv("mission", "report", str(state_dir), "--json", timeout=120.0)
     assert r.returncode == 0, r.stderr[-2000:]
     report = json.loads(r.stdout)

@@ -4,13 +4,14 @@ The whole run is tests/integration/test_demo_mission.py's (``make test-mission``
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from support.executor_policies import tiny, write_policy
 from support.helpers import run_asv, wait_for
 
 from common.bus import Bus
-from common.messages import ExecutorState, Health
+from common.messages import ExecutorState, Health, SimTruth
 from sim.mission import MissionWatch
 
 
@@ -57,5 +58,9 @@ def test_the_watch_reports_progress_and_the_end() -> None:
                           timer_left_s=0.0, last_event="mission done"),
         )  # fmt: skip
         assert w.ended.wait(5.0)
+        assert not w.wait_truth(lambda _t: True, 0.1)  # no sim/truth yet
+        bus.publish("sim/truth", SimTruth(x=3.0, y=4.0, yaw=0.0, v=0.1, collisions=0,
+                                          in_contact=False))  # fmt: skip
+        assert w.wait_truth(lambda t: math.hypot(t.x, t.y) == 5.0, 5.0)
     finally:
         bus.close()
