@@ -377,6 +377,19 @@ class SimTruth(Message):
 
 
 @dataclass(kw_only=True)
+class SimFault(Message):
+    """Request to the simulator (queryable ``sim/fault``; answered with :class:`Reply`): switch
+    fault ``kind`` (``sim.scenario.FAULT_KINDS``: link_loss, sonar_dropout, echo_dropout,
+    gps_outage, sonar_spikes) on now for ``duration_s`` simulator seconds, as a scenario's
+    ``[[fault]]`` timed at the moment the request arrives. For tests and fault drills only:
+    no onboard service serves or calls it."""
+
+    TOPIC = "sim/fault"
+    kind: Literal["link_loss", "sonar_dropout", "echo_dropout", "gps_outage", "sonar_spikes"]
+    duration_s: float = num(gt=0, le=3600)
+
+
+@dataclass(kw_only=True)
 class Reply(Message):
     """Answer of a queryable: ok, and error text exactly when not ok."""
 
@@ -409,6 +422,7 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
     ReplanRequest,
     Health,
     SimTruth,
+    SimFault,
     Reply,
 )
 

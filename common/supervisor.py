@@ -285,6 +285,7 @@ class Child:
         self.restarts = 0
         self.quick_failures = 0
         self.next_start = 0.0
+        self.hold_until = 0.0  # no restart before this (monotonic s; Supervisor.kill)
         self.done = False
 
     @property
@@ -390,7 +391,7 @@ class Supervisor:
                     continue
                 c.quick_failures = c.quick_failures + 1 if up < s.stable_s else 1
                 delay = min(s.backoff_max_s, s.backoff_s * 2 ** (c.quick_failures - 1))
-                c.next_start = now + delay
+                c.next_start = max(now + delay, c.hold_until)
                 log.warning(
                     "%s exited with %s after %.1f s; restarting in %.1f s",
                     c.spec.name,
@@ -402,6 +403,24 @@ class Supervisor:
                 c.next_start = 0.0
                 c.restarts += 1
                 c.start()
+
+    def kill(self, name: str, sig: int = signal.SIGKILL, down_s: float = 0.0) -> int:
+        """Send ``sig`` to child ``name``'s process group (a fault drill: ``kill -9``) and
+        keep it down at least ``down_s`` wall s before the usual restart (e.g. the router
+        gone for 5 s). Returns the pid signalled; ValueError for an unknown name, a child
+        not running or a negative ``down_s``."""
+        if not down_s >= 0:
+            raise ValueError(f"down_s must be >= 0, got {down_s}")
+        c = next((c for c in self.children if c.spec.name == name), None)
+        if c is None:
+            raise ValueError(f"no process {name!r} in the stack")
+        if c.proc is None or c.proc.poll() is not None:
+            raise ValueError(f"{name} is not running")
+        c.hold_until = time.monotonic() + down_s
+        pid = c.proc.pid
+        c.signal(sig)
+        log.warning("%s (pid %d) sent %s; down at least %.1f s", name, pid, sig, down_s)
+        return pid
 
     def stop(self) -> None:
         """SIGTERM every child (router last), SIGKILL what is left after the timeout."""

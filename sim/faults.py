@@ -4,7 +4,9 @@ Kinds (``sim.scenario.FAULT_KINDS``): ``link_loss`` (the MAVLink autopilot neith
 nor hears), ``sonar_dropout`` (the Ping360 emulator stops answering), ``echo_dropout``
 (the Ping1D emulator stops answering), ``gps_outage`` (no GPS fix), ``sonar_spikes``
 (saturated random samples in Ping360 profiles). A fault is active on
-``[at_s, at_s + duration_s)``.
+``[at_s, at_s + duration_s)``. A fault may also be switched on while the simulation runs
+(:meth:`FaultTimeline.add`, the simulator's ``sim/fault`` queryable), for fault drills timed
+on what the stack is doing rather than on the clock.
 """
 
 from __future__ import annotations
@@ -30,6 +32,11 @@ class FaultTimeline:
     def __init__(self, specs: Sequence[FaultSpec]) -> None:
         self.specs = list(specs)
         self._state = dict.fromkeys(FAULT_KINDS, False)
+
+    def add(self, spec: FaultSpec) -> None:
+        """Add a fault (from another thread too: the list is replaced, never mutated, so a
+        concurrent :meth:`advance` sees the old or the new one whole)."""
+        self.specs = [*self.specs, spec]
 
     def active_at(self, t: float) -> set[str]:
         """Kinds active at time ``t``."""

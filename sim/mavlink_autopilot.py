@@ -118,7 +118,7 @@ class AutopilotConfig:
     component_id: int = 1  # MAV_COMP_ID_AUTOPILOT1
     gcs_sysid: int = 255  # SYSID_MYGCS
     failsafe_timeout_s: float = 3.0  # FS_GCS_TIMEOUT (+ FS_TIMEOUT)
-    rc_timeout_s: float = 1.0  # RC_OVERRIDE_TIME
+    rc_timeout_s: float = 0.4  # RC_OVERRIDE_TIME (0.4 on the boat: neutral within 0.5 s)
     rc_deadzone_pwm: int = 0  # RC1_DZ / RC3_DZ
     pilot_steer_type: int = 3  # PILOT_STEER_TYPE: 0 default (reversed when reversing), 3 unchanged
     arming_requires_fix: bool = False

@@ -289,7 +289,7 @@ def run_mission(
             watch.wait_truth(at_rest, settle_s / time_scale + 10.0)
         print(watch.progress(n_targets, (time.monotonic() - c0) * time_scale), file=out)
         said = watch.said()
-    files = write_report(report_dir, policy)
+    files = write_report(report_dir, policy, tiles=tiles)
     report = json.loads(files["json"].read_text())
     if not ended:
         raise MissionRunError(

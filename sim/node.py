@@ -11,7 +11,8 @@ last physics tick's, not the time rendering and encoding ended), as a stereo cam
 gives the left image and its depth one timestamp; depth is published first, so a consumer
 holding a left frame normally holds its depth already. Without
 ``--scenario`` the bundled ``sim/scenarios/example.toml`` runs on
-the example lake.
+the example lake. ``sim/fault`` (queryable, :class:`~common.messages.SimFault`) switches a
+fault (``sim/faults.py``) on at once, for fault drills.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ import numpy as np
 
 from common import clock, vehicle
 from common.config import ConfigError, load
-from common.messages import CameraImage, DepthImage, MissionOrigin, SimTruth
+from common.messages import CameraImage, DepthImage, MissionOrigin, Reply, SimFault, SimTruth
 from common.service import Service, ServiceConfig, run_service, service_argparser
 from sim.boat import sim_vehicle
 from sim.camera import CameraConfig, CameraRig, StereoCamera
@@ -77,6 +78,7 @@ class SimNode(Service):
         "camera/right": CameraImage,
         DepthImage.TOPIC: DepthImage,
     }
+    serves = {SimFault.TOPIC: SimFault}
 
     def setup(self) -> None:
         cfg: SimConfig = self.config  # type: ignore[assignment]
@@ -100,6 +102,7 @@ class SimNode(Service):
         self.timer(cfg.sim.physics_hz, self.physics, main=True)
         self.timer(cfg.truth_hz, self.publish_truth)
         self.timer(cfg.origin_hz, self.publish_origin)
+        self.serve(SimFault.TOPIC, self.on_fault)
         self.camera: StereoCamera | None = None
         if cfg.camera_enabled:
             geometry = camera_geometry(cfg.vehicle_description)
@@ -117,6 +120,13 @@ class SimNode(Service):
         self._pose_at = (now, self.sim.pose())
         for ev in self.sim.events[before:]:
             self.count(f"fault.{ev.kind}.{'on' if ev.active else 'off'}")
+
+    def on_fault(self, req: SimFault) -> Reply:
+        """``sim/fault``: switch a fault on now for ``duration_s`` simulator seconds."""
+        spec = self.sim.inject(req.kind, req.duration_s)
+        self.log.warning("fault %s requested for %.1f s at t=%.1f s", spec.kind,
+                         spec.duration_s, spec.at_s)  # fmt: skip
+        return Reply(ok=True)
 
     def publish_truth(self) -> None:
         t = self.sim.truth()

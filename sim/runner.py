@@ -31,7 +31,7 @@ from sim.gps import GaussMarkovGps, GnssVelocity
 from sim.mavlink_autopilot import Autopilot, AutopilotConfig, NavSample
 from sim.ping1d import Ping1DEmulator
 from sim.ping360 import Ping360Emulator
-from sim.scenario import Scenario
+from sim.scenario import FaultSpec, Scenario
 from sim.sonar_model import SonarModel, SonarModelConfig
 from sim.world import Wind, World
 
@@ -158,6 +158,13 @@ class Simulation:
             self.ping360.noise_spikes = on("sonar_spikes")
         if self.ping1d is not None:
             self.ping1d.dropout = on("echo_dropout")
+
+    def inject(self, kind: str, duration_s: float) -> FaultSpec:
+        """Switch fault ``kind`` on from the current simulator time for ``duration_s`` s (it
+        takes effect at the next physics step); ValueError for an unknown kind or duration."""
+        spec = FaultSpec(kind=kind, at_s=self.t, duration_s=duration_s)
+        self.faults.add(spec)
+        return spec
 
     def nav_sample(self, h: float) -> NavSample:
         """The GNSS/EKF view of the true state after a step of ``h`` s (GPS position and

@@ -1,16 +1,17 @@
 """``asv executor ...``: the executor's offline tools.
 
-    asv executor report STATE_DIR [--policy FILE] [--no-png] [--json]
+    asv executor report STATE_DIR [--policy FILE] [--tiles FILE.mbtiles] [--no-png] [--json]
 
 ``report`` renders the mission report of an executor state folder again
 (:mod:`services.executor.report`): it reads ``state.json``, ``samples.jsonl`` and, when
 present, ``events.jsonl`` and ``track.csv``, and writes ``report.json``, ``report.md`` and
 ``report.png`` into the folder (atomically). ``--policy`` names the policy file when the
-state's path to it no longer resolves (its SHA-256 must still be the state's). It prints
+state's path to it no longer resolves (its SHA-256 must still be the state's). ``--tiles``
+draws that MBTiles base map (e.g. ``out/lake.mbtiles``) under ``report.png``'s track. It prints
 one line (with ``--json`` the whole ``report.json`` object instead).
 
-Exit status: 0 when the report was written, 2 for a refused state folder (the reason on
-stderr, nothing written).
+Exit status: 0 when the report was written, 2 for a refused state folder or a ``--tiles``
+file that is missing or not a readable MBTiles (the reason on stderr, nothing written).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from common.cli import parse_or_usage
+from common.tilemap import TileMapError, open_tiles
 from services.executor.report import REPORT_JSON, ReportError, write_report
 
 PROG = "asv executor"
@@ -36,6 +38,9 @@ def _parser() -> argparse.ArgumentParser:
     r = sub.add_parser("report", help="render the mission report of a state folder again")
     r.add_argument("state_dir", type=Path, help="the executor's --state-dir")
     r.add_argument("--policy", type=Path, default=None, help="the policy file (default: state's)")
+    r.add_argument(
+        "--tiles", type=Path, default=None, help="an MBTiles base map to draw under report.png"
+    )
     r.add_argument("--no-png", action="store_true", help="skip report.png")
     r.add_argument("--json", action="store_true", help="print report.json on stdout")
     return ap
@@ -46,10 +51,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args is None:
         return 2
     try:
-        out = write_report(args.state_dir, args.policy, png=not args.no_png)
+        tiles = None if args.tiles is None else open_tiles(args.tiles)
+    except TileMapError as e:
+        print(f"{PROG} report: refused: --tiles {e}", file=sys.stderr)
+        return 2
+    try:
+        out = write_report(args.state_dir, args.policy, png=not args.no_png, tiles=tiles)
     except ReportError as e:
         print(f"{PROG} report: refused: {e}", file=sys.stderr)
         return 2
+    finally:
+        if tiles is not None:
+            tiles.close()
     if args.json:
         print(Path(out["json"]).read_text(encoding="utf-8"), end="")
     else:

@@ -126,12 +126,14 @@ from common.messages import (
     SimTruth,
     SonarDepth,
     VehicleCommand,
+    VehicleStatus,
 )
 from common.service import Service, ServiceConfig, run_service, service_argparser
 from mission.policy import Policy, PolicyError
 from services.executor import statefile
 from services.executor.completion import CompletionDetector, CompletionParams
 from services.executor.eventlog import EVENTS_FILE, TRACK_FILE, append_event, plain
+from services.executor.modewatch import ModeWatch
 from services.executor.paths import edge_points, known_edge, node_xy, polyline_length, project
 from services.executor.replan import ReplanError, handover, replan, replan_state
 from services.executor.samplelog import SampleLog, SampleLogError, SampleRecord
@@ -192,6 +194,10 @@ class ExecutorConfig(ServiceConfig):
     """Timeout of one ``vehicle/command`` servo query (s)."""
     sampler_attempts: int = 3
     """Servo queries before the sampler counts as failed."""
+    status_timeout_s: float = 3.0
+    """No ``vehicle/status`` for this long (clock s) counts as an autopilot link outage, after
+    which a HOLD the autopilot's failsafe left is undone (services/executor/modewatch.py)."""
+    """Servo queries before the sampler counts as failed."""
     replan_after_s: float = 120.0
     """Onboard replan: clock seconds (default 120) without along-route progress (on a route
     leg, not paused) before the deterministic edge the boat is on counts as blocked."""
@@ -214,6 +220,7 @@ class ExecutorConfig(ServiceConfig):
                 "depth_max_age_s",
                 "sampler_timeout_s",
                 "sampler_attempts",
+                "status_timeout_s",
                 "replan_after_s",
                 "replan_no_progress_m",
             ),
@@ -359,6 +366,7 @@ class ExecutorNode(Service):
         SonarDepth.TOPIC: SonarDepth,
         MissionOrigin.TOPIC: MissionOrigin,
         SimTruth.TOPIC: SimTruth,  # optional: a simulator's, for the collision count
+        VehicleStatus.TOPIC: VehicleStatus,  # mode recovery after a link outage
     }
     outputs = {
         GlobalPath.TOPIC: GlobalPath,
@@ -424,6 +432,9 @@ class ExecutorNode(Service):
         self.subscribe(SonarDepth.TOPIC, self._on_depth)
         self.subscribe(MissionOrigin.TOPIC, self._on_origin)
         self.subscribe(SimTruth.TOPIC, self._on_truth)
+        self.subscribe(VehicleStatus.TOPIC, self._on_vehicle_status)
+        self.modewatch = ModeWatch(cfg.status_timeout_s)
+        self.mode_thread: threading.Thread | None = None
         self.serve(ExecutorCommand.TOPIC, self._on_command, request_type=ExecutorCommand)
         self.timer(cfg.tick_hz, self._tick, name="tick", main=True)
         self.timer(cfg.state_hz, self.publish_state, name="state")
@@ -925,7 +936,54 @@ class ExecutorNode(Service):
                 self._run(m.walker.tick(t), t, internal=True)
                 self._check_arrival(t)
                 self._watch_progress(t)
+                self._watch_mode(t)
             self._refresh(t)
+
+    # -- mode recovery (modewatch.py) --------------------------------------------------------
+    def _on_vehicle_status(self, msg: VehicleStatus) -> None:
+        with self._lock:
+            t = self._time()
+            how = self.modewatch.on_status(t, msg.armed, msg.mode, msg.link_ok)
+            if how is not None:
+                text = {
+                    "restored": "the autopilot is in MANUAL again after the link outage",
+                    "cancelled": f"no MANUAL to restore after the link outage (mode {msg.mode}, "
+                    f"{'armed' if msg.armed else 'disarmed'})",
+                    "gave_up": "",
+                }[how]
+                self._event(f"mode_{how}", text, {"mode": msg.mode, "armed": msg.armed}, t)
+
+    def _watch_mode(self, t: float) -> None:
+        """After a link outage that left the armed autopilot in HOLD (its GCS failsafe)
+        while the mission runs: request MANUAL (a background query), see modewatch.py."""
+        m = self.mission
+        if m is None or m.walker.phase not in ACTIVE:
+            return
+        if self.modewatch.gave_up(t):
+            self.count("mode_restore_failed")
+            self._event(
+                "mode_restore_failed",
+                f"the autopilot stayed in HOLD for {self.modewatch.give_up_s:.0f} s after the "
+                "link outage: the operator must set MANUAL",
+                {},
+                t,
+            )
+            return
+        busy = self.mode_thread is not None and self.mode_thread.is_alive()
+        if busy or not self.modewatch.due(t):
+            return
+        self.count("mode_requests")
+        self.log.warning("autopilot in HOLD after a link outage: requesting MANUAL")
+        self.mode_thread = threading.Thread(
+            target=self._request_manual, name="executor:mode", daemon=True
+        )
+        self.mode_thread.start()
+
+    def _request_manual(self) -> None:
+        req = VehicleCommand(op="mode", mode="MANUAL")
+        reply = self.query(VehicleCommand.TOPIC, req, timeout=self.cfg.sampler_timeout_s)
+        if not reply.ok:
+            self.log.warning("MANUAL after the link outage: %s (will retry)", reply.error)
 
     # -- onboard replan --------------------------------------------------------------------
     def _watch_progress(self, t: float) -> None:

@@ -94,6 +94,8 @@ from typing import Any
 import numpy as np
 
 from common.fileio import atomic_target, atomic_write_json, atomic_write_text, read_if_exists
+from common.mbtiles import MBTiles
+from common.tilemap import TileMapError, tile_mosaic
 from mission.evaluate import initial_info, privileged_cost
 from mission.graph import MissionGraph
 from mission.policy import Policy, PolicyError
@@ -688,19 +690,57 @@ def _pyplot() -> Any:
 TARGET_RED, OPEN_GREEN, BLOCKED_RED, TRACK_BLUE = TARGET_COLOUR, "#2ca02c", "#d62728", "#1f3fbf"
 
 
-def figure(rec: MissionRecord, report: Mapping[str, Any]) -> Any:
+def _base_map(ax: Any, g: MissionGraph, tiles: str | Path | MBTiles, box: list[float]) -> None:
+    """Draw the tiles' mosaic of ``box`` (ENU m) under everything, with the attribution in
+    the lower right corner; a warning (and no base map) when the tiles cannot be used."""
+    if g.xy is None or g.origin is None:
+        log.warning("report.png without the base map: the graph has no xy or no origin")
+        return
+    o = g.origin
+    try:
+        tm = tile_mosaic(tiles, (o["lat0"], o["lon0"], o.get("alt0", 0.0)), box)
+    except TileMapError as e:
+        log.warning("report.png without the base map: %s", e)
+        return
+    ax.imshow(tm.image, extent=tm.extent, zorder=0, interpolation="bilinear")
+    if tm.attribution:
+        ax.text(
+            0.995,
+            0.005,
+            tm.attribution,
+            transform=ax.transAxes,
+            ha="right",
+            va="bottom",
+            fontsize=6,
+            zorder=12,
+            bbox={"boxstyle": "square,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.7},
+        )
+
+
+def figure(
+    rec: MissionRecord, report: Mapping[str, Any], tiles: str | Path | MBTiles | None = None
+) -> Any:
     """``report.png``'s matplotlib figure: the mission's first graph on ENU metres
     (deterministic edges grey, stochastic ones by kind with their id, targets red, the start a
     star; ``mission.show``'s colours and geometry), the edges replans removed dashed red, the
     stochastic edges found open / blocked marked, the sampled targets ringed green and the
-    track (when recorded) in blue."""
+    track (when recorded) in blue. With ``tiles`` (an MBTiles file, path or open) and a graph
+    with xy and an ``origin``, the base map of the figure's box is drawn underneath
+    (:func:`common.tilemap.tile_mosaic`); tiles that cannot be used are logged and left out."""
     plt = _pyplot()
     from matplotlib.lines import Line2D
 
     g = rec.original.graph
     xy = node_positions(g)
     has_xy = g.xy is not None
+    track = rec.track if rec.track is not None and len(rec.track) else None
+    allp = np.vstack([xy] if track is None else [xy, track[:, 1:3]])
+    lo, hi = allp.min(axis=0), allp.max(axis=0)
+    pad = 0.08 * float(max(hi - lo)) or 1.0
+    box = [lo[0] - pad, lo[1] - pad, hi[0] + pad, hi[1] + pad]
     fig, ax = plt.subplots(figsize=(8.5, 8.5), dpi=DPI, layout="constrained")
+    if tiles is not None:
+        _base_map(ax, g, tiles, box)
     for e in g.edges:
         line = edge_polyline(e, xy, has_xy)
         ax.plot(line[:, 0], line[:, 1], color=EDGE_GREY, lw=0.8, alpha=0.6, zorder=1)
@@ -775,17 +815,11 @@ def figure(rec: MissionRecord, report: Mapping[str, Any]) -> Any:
             fontweight="bold" if i in targets or i == g.start else "normal",
             zorder=9,
         )
-    pts = [xy]
-    if rec.track is not None and len(rec.track):
-        tr = rec.track
-        ax.plot(tr[:, 1], tr[:, 2], color=TRACK_BLUE, lw=1.4, alpha=0.9, zorder=6)
-        ax.scatter([tr[-1, 1]], [tr[-1, 2]], marker="^", s=70, c=TRACK_BLUE, zorder=11)
-        pts.append(tr[:, 1:3])
-    allp = np.vstack(pts)
-    lo, hi = allp.min(axis=0), allp.max(axis=0)
-    pad = 0.08 * float(max(hi - lo)) or 1.0
-    ax.set_xlim(lo[0] - pad, hi[0] + pad)
-    ax.set_ylim(lo[1] - pad, hi[1] + pad)
+    if track is not None:
+        ax.plot(track[:, 1], track[:, 2], color=TRACK_BLUE, lw=1.4, alpha=0.9, zorder=6)
+        ax.scatter([track[-1, 1]], [track[-1, 2]], marker="^", s=70, c=TRACK_BLUE, zorder=11)
+    ax.set_xlim(box[0], box[2])
+    ax.set_ylim(box[1], box[3])
     ax.set_aspect("equal", adjustable="box")
     ax.grid(True, lw=0.3, alpha=0.5)
     ax.set_xlabel("east (m)" if has_xy else "(the graph has no xy)")
@@ -824,10 +858,14 @@ def figure(rec: MissionRecord, report: Mapping[str, Any]) -> Any:
 
 
 def write_report(
-    state_dir: str | Path, policy: str | Path | None = None, png: bool = True
+    state_dir: str | Path,
+    policy: str | Path | None = None,
+    png: bool = True,
+    tiles: str | Path | MBTiles | None = None,
 ) -> dict[str, Path]:
     """Read the state folder and write ``report.json``, ``report.md`` and (``png``)
     ``report.png`` into it, each atomically; returns their paths by name (json, md, png).
+    ``tiles``: an MBTiles base map to draw under ``report.png`` (see :func:`figure`).
     ReportError (nothing written) when the folder is refused."""
     rec = load_record(state_dir, policy)
     report = summarise(rec)
@@ -837,7 +875,7 @@ def write_report(
     atomic_write_text(out["md"], markdown(report))
     if png:
         plt = _pyplot()
-        fig = figure(rec, report)
+        fig = figure(rec, report, tiles)
         try:
             with atomic_target(d / REPORT_PNG, suffix=".png") as tmp:
                 fig.savefig(tmp, dpi=DPI, format="png")

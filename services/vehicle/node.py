@@ -60,7 +60,7 @@ class VehicleConfig(ServiceConfig):
     status_hz: float = 1.0
     rc_hz: float = 10.0
     link_timeout_s: float = 2.0
-    thrust_timeout_s: float = 0.5
+    thrust_timeout_s: float = 0.3
     command_timeout_s: float = 1.5
     command_resend_s: float = 0.5
     pilot_steer_type: int = 3

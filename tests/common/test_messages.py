@@ -37,6 +37,7 @@ from common.messages import (
     Odom,
     ReplanRequest,
     Reply,
+    SimFault,
     SimTruth,
     SonarDepth,
     SonarObstacles,
@@ -160,6 +161,7 @@ SAMPLES: dict[type[Message], Callable[[], Message]] = {
     SimTruth: lambda: SimTruth(
         stamp=STAMP, x=1.0, y=2.0, yaw=-3.0, v=0.7, collisions=1, in_contact=False
     ),
+    SimFault: lambda: SimFault(stamp=STAMP, kind="gps_outage", duration_s=20.0),
     Reply: lambda: Reply(stamp=STAMP, ok=True),
     ExecutorCommand: lambda: ExecutorCommand(stamp=STAMP, op="skip", target_id=2),
 }
@@ -363,6 +365,7 @@ DESIGN_KEYS = {
     "planner/replan": ReplanRequest,
     "health/*": Health,
     "sim/truth": SimTruth,
+    "sim/fault": SimFault,  # not in DESIGN: the simulator's fault drill (architecture.md)
 }
 
 
@@ -682,6 +685,8 @@ CASES = [
     case("health", SimTruth, put("in_contact", 1), "in_contact", "int-bool"),
     case("health", SimTruth, put("speed", NAN), "speed", "nan-speed"),
     case("health", SimTruth, put("vx", 0.0), "vx", "extra-key"),
+    case("request", SimFault, put("kind", "meteor"), "kind", "bad-fault-kind"),
+    case("request", SimFault, put("duration_s", 0.0), "duration_s", "zero-fault-duration"),
     # reply/requests
     case("request", VehicleCommand, put("op", "launch"), "op", "bad-op"),
     case("request", VehicleCommand, edit(op="mode"), "mode", "mode-without-mode"),

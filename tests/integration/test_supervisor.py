@@ -159,6 +159,33 @@ def test_backoff_grows_for_a_crash_loop(tmp_path: Path) -> None:
     assert max(gaps) < 0.4 + 0.4  # capped at backoff_max_s (+ process start time)
 
 
+def test_kill_holds_the_child_down_then_restarts_it(tmp_path: Path) -> None:
+    """Supervisor.kill: SIGKILL now, no restart before down_s, then the usual restart."""
+    stack = Stack(
+        stack=StackSection(start_router=False, backoff_s=0.05, stable_s=5.0),
+        process=[
+            ProcessSpec(name="sleeper", cmd=[sys.executable, "-c", "import time; time.sleep(600)"])
+        ],
+    )
+    sup = Supervisor(stack)
+    sup.start()
+    c = sup.child("sleeper")
+    try:
+        with pytest.raises(ValueError, match="no process 'nope'"):
+            sup.kill("nope")
+        with pytest.raises(ValueError, match="down_s"):
+            sup.kill("sleeper", down_s=-1.0)
+        old = c.pid
+        t0 = time.monotonic()
+        assert sup.kill("sleeper", down_s=1.5) == old
+        assert wait_for(lambda: (sup.poll(), c.pid != old)[1], timeout=10, step=0.01)
+        down = time.monotonic() - t0
+    finally:
+        sup.stop()
+    assert down >= 1.5, down  # held down, not restarted after the 0.05 s backoff
+    assert c.restarts == 1
+
+
 def test_restart_never_and_on_failure(tmp_path: Path) -> None:
     stack = Stack(
         stack=StackSection(start_router=False, backoff_s=0.05),

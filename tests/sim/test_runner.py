@@ -203,3 +203,46 @@ def test_node_publishes_truth_and_origin(memory_bus, world, monkeypatch) -> None
     t = got["truth"]
     sx, sy, _ = world.start_pose()
     assert math.hypot(t.x - sx, t.y - sy) < 0.5 and t.collisions == 0
+
+
+def test_a_fault_switched_on_while_running_lasts_its_duration(world) -> None:
+    sim = Simulation(world, SimParams(devices=_devices()))
+    try:
+        while sim.t < 1.0:
+            sim.step(0.02)
+        assert not sim.autopilot.link_down and sim.nav_sample(0.0).fix_ok
+        t_on = sim.t
+        spec = sim.inject("link_loss", 0.5)
+        assert spec.at_s == t_on
+        sim.inject("gps_outage", 1.0)
+        down, no_fix = [], []
+        while sim.t < t_on + 2.0:
+            sim.step(0.02)
+            if sim.autopilot.link_down:
+                down.append(sim.t)
+            if not sim.nav_sample(0.0).fix_ok:
+                no_fix.append(sim.t)
+        assert min(down) == pytest.approx(t_on, abs=0.021)
+        assert max(down) == pytest.approx(t_on + 0.5, abs=0.021)
+        assert max(no_fix) == pytest.approx(t_on + 1.0, abs=0.021)
+        with pytest.raises(ValueError, match="kind"):
+            sim.inject("meteor", 1.0)
+    finally:
+        sim.close()
+
+
+def test_node_switches_a_fault_on_when_asked(memory_bus, world, monkeypatch) -> None:
+    from common.messages import SimFault
+
+    monkeypatch.setattr("sim.node.build_world", lambda sc, res_m: world)
+    cfg = SimConfig(sim=SimParams(devices=DevicesConfig(enabled=False)))
+    node = SimNode(memory_bus, cfg)
+    node.start()
+    try:
+        r = memory_bus.query(SimFault.TOPIC, SimFault(kind="gps_outage", duration_s=30.0))
+        assert r.ok, r.error
+        assert wait_for(lambda: node.counters.get("fault.gps_outage.on") == 1, 5.0)
+        assert not node.sim.nav_sample(0.0).fix_ok
+        assert "fault.gps_outage.off" not in node.counters
+    finally:
+        node.stop()

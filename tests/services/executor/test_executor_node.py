@@ -747,3 +747,37 @@ def test_a_refused_replan_is_an_event_and_the_boat_keeps_its_command(
     assert old.walker.phase == "moving"
     stall(rig, 1.0, 0.0, t + 1.0, t + 31.0)  # tried again after another period
     assert rig.node.counters["replans_refused"] == 2
+
+
+def test_after_a_link_outage_the_failsafes_hold_is_undone_with_manual(
+    make,  # noqa: ANN001
+    vehicle: FakeVehicle,
+) -> None:
+    from common.messages import VehicleStatus
+
+    rig = make()
+    assert rig.cmd("start").ok
+
+    def status(t: float, mode: str, link_ok: bool = True) -> None:
+        rig.t = t
+        rig.publish(
+            VehicleStatus.TOPIC,
+            VehicleStatus(armed=True, mode=mode, battery_v=12.0, battery_pct=80.0,
+                          link_ok=link_ok, stamp=t),
+        )  # fmt: skip
+        rig.step(t)
+
+    status(T0 + 1.0, "MANUAL")
+    status(T0 + 2.0, "HOLD")  # an operator's HOLD with the link up: left alone
+    status(T0 + 3.0, "MANUAL")
+    assert rig.node.counters.get("mode_requests", 0) == 0 and vehicle.requests == []
+    status(T0 + 4.0, "MANUAL", link_ok=False)
+    status(T0 + 9.0, "HOLD")  # back from the outage in the failsafe's HOLD
+    th = rig.node.mode_thread
+    assert th is not None
+    th.join(5.0)
+    assert [(r.op, r.mode) for r in vehicle.requests] == [("mode", "MANUAL")]
+    status(T0 + 10.0, "MANUAL")
+    assert "mode_restored" in rig.kinds()
+    status(T0 + 20.0, "HOLD")  # the operator again, link up: no request
+    assert len(vehicle.requests) == 1

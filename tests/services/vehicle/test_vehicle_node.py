@@ -195,11 +195,11 @@ def test_odom_status_commands_thrust_failsafe_and_reconnect(rig) -> None:  # noq
     assert wait_for(lambda: ap.thrust() == (0.0, 0.0), timeout=2.0, step=0.01), (
         f"neutral thrust at the autopilot within 2 s of stopping control/thrust: {ap.thrust()}"
     )
-    # Not before the 0.5 s thrust timeout since the last command (it is timed from the
-    # node's receipt, which is after the publish). A lower bound only: an overloaded
-    # machine can only make it later; the upper bound is the 2 s wait above.
+    # Not before the thrust timeout since the last command (it is timed from the node's
+    # receipt, which is after the publish). A lower bound only: an overloaded machine can
+    # only make it later; the upper bound is the 2 s wait above.
     quiet = time.monotonic() - pub.t_last
-    assert quiet >= 0.5, quiet
+    assert quiet >= VehicleConfig().thrust_timeout_s, quiet
     assert wait_for(lambda: node.counters["stale_thrust"] == stale_before + 1, timeout=2.0), (
         f"stale_thrust counted once within 2 s: {node.counters['stale_thrust'] - stale_before}"
     )
