@@ -46,16 +46,18 @@ test-loop: $(STAMP)
 	$(PY) -m pytest -q -m closed_loop
 
 # The whole missions (tests marked mission): `make demo`'s quick mission with the whole
-# stack at 2x (~11 min, alone), then the executor's acceptance missions on the example lake,
-# strait open (with a SIGKILL of the executor) and blocked, side by side at
-# ASV_MISSION_SCALE=4 (the default; ~35 min, the longer one). Out of `make test` for
-# their length.
+# stack at 2x (~11 min, alone), the fault drills on it (every service killed in turn; GPS,
+# autopilot-link and router outages; ~10 min each, alone), then the executor's acceptance
+# missions on the example lake, strait open (with a SIGKILL of the executor) and blocked,
+# side by side at ASV_MISSION_SCALE=4 (the default; ~35 min, the longer one). Out of
+# `make test` for their length.
 test-mission: $(STAMP)
-	@$(PY) -m pytest -q -m mission tests/integration/test_demo_mission.py; demo=$$?; \
+	@$(PY) -m pytest -q -m mission tests/integration/test_demo_mission.py \
+	  tests/integration/test_faults.py; demo=$$?; \
 	$(PY) -m pytest -q -m mission -k open tests/integration/test_mission.py & open=$$!; \
 	$(PY) -m pytest -q -m mission -k blocked tests/integration/test_mission.py; blocked=$$?; \
 	wait $$open; open=$$?; \
-	echo "test-mission: demo exit $$demo, open exit $$open, blocked exit $$blocked"; \
+	echo "test-mission: demo+faults exit $$demo, open exit $$open, blocked exit $$blocked"; \
 	test $$demo -eq 0 -a $$open -eq 0 -a $$blocked -eq 0
 
 bench: $(STAMP)

@@ -3,7 +3,8 @@
 A reader never sees a half-written file: the data goes to a temporary file in
 the same folder, is flushed and fsync'ed, then renamed over the target (an
 atomic replace on POSIX), and the folder is fsync'ed so the rename survives a
-power cut.
+power cut. Logs are appended a whole line per ``write`` (:func:`append_line`), so a
+crash loses at most the line being written.
 """
 
 from __future__ import annotations
@@ -75,6 +76,22 @@ def atomic_write_text(path: str | Path, text: str, mode: int | None = None) -> P
 def atomic_write_json(path: str | Path, obj: Any, indent: int | None = 1) -> Path:
     """Write ``obj`` as JSON (NaN/inf refused: JSON has no such numbers) atomically."""
     return atomic_write_text(path, json.dumps(obj, indent=indent, allow_nan=False) + "\n")
+
+
+def append_line(path: str | Path, line: str, fsync: bool = True) -> None:
+    """Append ``line`` and a newline to ``path`` (created with its folder) in one
+    ``write`` loop on an ``O_APPEND`` descriptor, then fsync unless ``fsync`` is false."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(p, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
+    try:
+        view = memoryview((line + "\n").encode("utf-8"))
+        while view:
+            view = view[os.write(fd, view) :]
+        if fsync:
+            os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def read_if_exists(path: str | Path) -> bytes | None:

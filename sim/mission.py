@@ -210,6 +210,34 @@ class RunResult:
     wall_s: float
 
 
+def mission_stack(
+    policy: Path,
+    state_dir: Path,
+    scenario: str | None = "example",
+    time_scale: float = 4.0,
+    services: Sequence[str] = SERVICES,
+    camera: bool | None = None,
+    dashboard: str | None = None,
+    tiles: str | Path | None = None,
+    sim_args: Sequence[str] = (),
+) -> SimStack:
+    """The :class:`SimStack` a mission runs on: the executor and the webui given
+    ``policy``, the executor's state in ``state_dir`` (the webui's in ``state_dir/webui``),
+    the dashboard on ``dashboard`` with base map ``tiles``; ``camera`` None = on when
+    perception runs; ``sim_args`` for ``asv run sim`` (e.g. ``--trace FILE``)."""
+    cam = any(s in CAMERA_USERS for s in services) if camera is None else camera
+    args: dict[str, list[str]] = {
+        "executor": ["--policy", str(policy), "--state-dir", str(state_dir)],
+        "webui": ["--policy", str(policy), "--state-dir", str(state_dir / "webui")],
+        "sim": list(sim_args),
+    }
+    if dashboard:
+        args["webui"] += ["--listen", dashboard]
+    if tiles:
+        args["webui"] += ["--tiles", str(Path(tiles).resolve())]
+    return SimStack(scenario, services=services, time_scale=time_scale, camera=cam, args=args)
+
+
 def run_mission(
     policy: str | Path,
     report_dir: str | Path,
@@ -240,22 +268,15 @@ def run_mission(
     if timeout_s is None:
         clock_s = pol.expected_cost / 0.45 + 120.0 * n_targets
         timeout_s = 3.0 * clock_s / time_scale + 120.0
-    cam = any(s in CAMERA_USERS for s in services) if camera is None else camera
-    args: dict[str, list[str]] = {
-        "executor": ["--policy", str(policy), "--state-dir", str(report_dir)],
-        "webui": ["--policy", str(policy), "--state-dir", str(report_dir / "webui")],
-    }
-    if dashboard:
-        args["webui"] += ["--listen", dashboard]
-    if tiles:
-        args["webui"] += ["--tiles", str(Path(tiles).resolve())]
+    stack = mission_stack(policy, report_dir, scenario, time_scale, services, camera,
+                          dashboard, tiles)  # fmt: skip
     t0 = time.monotonic()
     log_path = report_dir / "stack.log"
     print(f"the stack's logs: {log_path}", file=out, flush=True)
     with (
         log_path.open("a", encoding="utf-8") as logf,
         contextlib.redirect_stderr(logf),  # the supervisor relays the children's lines here
-        SimStack(scenario, services=services, time_scale=time_scale, camera=cam, args=args) as st,
+        stack as st,
     ):
         bus = st.client()
         watch = MissionWatch(bus, services)

@@ -12,12 +12,17 @@ gives the left image and its depth one timestamp; depth is published first, so a
 holding a left frame normally holds its depth already. Without
 ``--scenario`` the bundled ``sim/scenarios/example.toml`` runs on
 the example lake. ``sim/fault`` (queryable, :class:`~common.messages.SimFault`) switches a
-fault (``sim/faults.py``) on at once, for fault drills.
+fault (``sim/faults.py``) on at once, for fault drills. ``trace`` (``--trace FILE``) appends
+one JSON line per fault switch (``{"t", "kind": "fault", "fault", "active"}``), thrust
+turning neutral or driving (``{"t", "kind": "thrust", "neutral"}``) and collision
+(``{"t", "kind": "collision", "collisions"}``), ``t`` in clock seconds: what a drill
+measures (thrust neutral within 0.5 s of the router's death) even while the bus is down.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from dataclasses import dataclass, field
 from typing import Any
@@ -26,6 +31,7 @@ import numpy as np
 
 from common import clock, vehicle
 from common.config import ConfigError, load
+from common.fileio import append_line
 from common.messages import CameraImage, DepthImage, MissionOrigin, Reply, SimFault, SimTruth
 from common.service import Service, ServiceConfig, run_service, service_argparser
 from sim.boat import sim_vehicle
@@ -45,6 +51,8 @@ class SimConfig(ServiceConfig):
     max_step_s: float = 0.2
     camera_enabled: bool = True
     camera_hz: float = 5.0
+    trace: str = ""
+    """JSON-lines file for fault drills (module docstring); "" = none."""
     vehicle_description: str = ""
     """The boat whose camera geometry the simulator renders (``common.vehicle``: a name or a
     path; "" = ``sim.boat.sim_vehicle``'s: ``ASV_VEHICLE_DESCRIPTION``, else heron-sim)."""
@@ -115,11 +123,23 @@ class SimNode(Service):
         self._last = now
         if dt <= 0:
             return
-        before = len(self.sim.events)
+        before, hits = len(self.sim.events), self.sim.boat.collisions
         self.sim.step(dt, now)
         self._pose_at = (now, self.sim.pose())
         for ev in self.sim.events[before:]:
             self.count(f"fault.{ev.kind}.{'on' if ev.active else 'off'}")
+            self.trace({"t": now, "kind": "fault", "fault": ev.kind, "active": ev.active})
+        thrust, self.sim.thrust_events = self.sim.thrust_events, []
+        for stamp, neutral in thrust:
+            self.trace({"t": stamp, "kind": "thrust", "neutral": neutral})
+        if self.sim.boat.collisions > hits:
+            self.trace({"t": now, "kind": "collision", "collisions": self.sim.boat.collisions})
+
+    def trace(self, record: dict[str, Any]) -> None:
+        """Append ``record`` to the drill trace, when one is configured."""
+        path = self.config.trace  # type: ignore[attr-defined]
+        if path:
+            append_line(path, json.dumps(record), fsync=False)
 
     def on_fault(self, req: SimFault) -> Reply:
         """``sim/fault``: switch a fault on now for ``duration_s`` simulator seconds."""
@@ -167,9 +187,13 @@ class SimNode(Service):
 def main(argv: list[str] | None = None) -> int:
     ap: argparse.ArgumentParser = service_argparser("sim", "the simulator (lake, boat, devices)")
     ap.add_argument("--scenario", default=None, help="scenario TOML (default: bundled example)")
+    ap.add_argument(
+        "--trace", default=None, metavar="FILE", help="JSON lines of faults, thrust, contacts"
+    )
 
     def overrides(args: argparse.Namespace) -> dict[str, Any]:
-        return {"scenario": args.scenario} if args.scenario else {}
+        o = {"scenario": args.scenario} if args.scenario else {}
+        return {**o, "trace": args.trace} if args.trace else o
 
     # Refuse a bad config or scenario before any network is opened (exit 2, the reason).
     args, _ = ap.parse_known_args(argv)

@@ -16,6 +16,10 @@ seconds (substeps of ``1 / physics_hz``), and the node (``sim/node.py``) publish
 Faults (:mod:`sim.faults`) switch the emulators' hooks: ``link_loss`` → the autopilot's
 ``link_down``, ``sonar_dropout`` / ``echo_dropout`` → the emulators' ``dropout``,
 ``sonar_spikes`` → Ping360 ``noise_spikes``, ``gps_outage`` → no fix.
+
+For fault drills the loop also notes when the thrust the autopilot applies turns neutral
+(both sides below ``NEUTRAL``) or driving again: ``thrust_events``, (clock stamp, neutral)
+pairs, drained by the node into its trace (``sim/node.py``).
 """
 
 from __future__ import annotations
@@ -36,6 +40,9 @@ from sim.sonar_model import SonarModel, SonarModelConfig
 from sim.world import Wind, World
 
 log = logging.getLogger("asv.sim")
+
+NEUTRAL = 1e-6
+"""|thrust| (fraction of full) below which a side counts as neutral."""
 
 
 @dataclass
@@ -108,6 +115,8 @@ class Simulation:
         self.faults = FaultTimeline(sc.fault)
         self.t = 0.0
         self.events: list[FaultEvent] = []
+        self.thrust_events: list[tuple[float, bool]] = []  # (stamp, neutral) at each change
+        self._neutral: bool | None = None
         self._pose = (x, y, yaw)
         self._gps_err = (0.0, 0.0)
         self.autopilot: Autopilot | None = None
@@ -211,6 +220,10 @@ class Simulation:
             if self.autopilot is not None:
                 self.autopilot.poll(stamp)
                 left, right = self.autopilot.thrust(stamp)
+            neutral = abs(left) < NEUTRAL and abs(right) < NEUTRAL
+            if neutral != self._neutral:
+                self._neutral = neutral
+                self.thrust_events.append((stamp, neutral))
             self.wind.step(h)
             self.boat.step(h, left, right, self.world, self.wind)
             s = self.boat.state

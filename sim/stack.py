@@ -117,6 +117,7 @@ class SimStack:
         """The stack file this SimStack runs (config files written into ``base``)."""
         cfg = self._configs(base)
         args = ["--scenario", self.scenario] if self.scenario else []
+        args += self.args.get("sim", [])
         procs = [ProcessSpec(name="sim", run="sim", config=cfg["sim"], args=args)]
         procs += [
             ProcessSpec(name=s, run=s, config=cfg[s], args=self.args.get(s, []))

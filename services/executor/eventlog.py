@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from common.fileio import append_line
 
 EVENTS_FILE = "events.jsonl"
 TRACK_FILE = "track.csv"
@@ -60,13 +61,4 @@ def append_event(
 ) -> None:
     """Append one record to the events log at ``path`` (one ``write``, then fsync)."""
     line = json.dumps(event_record(stamp, kind, text, data), separators=(",", ":"))
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd = os.open(p, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
-    try:
-        view = memoryview((line + "\n").encode("utf-8"))
-        while view:
-            view = view[os.write(fd, view) :]
-        os.fsync(fd)
-    finally:
-        os.close(fd)
+    append_line(path, line)

@@ -246,3 +246,45 @@ def test_node_switches_a_fault_on_when_asked(memory_bus, world, monkeypatch) -> 
         assert "fault.gps_outage.off" not in node.counters
     finally:
         node.stop()
+
+
+def test_thrust_turning_neutral_and_driving_is_noted_with_its_stamp(running) -> None:
+    sim, gcs = running
+    gcs.recv("HEARTBEAT", 5.0)
+    assert gcs.command(mav2.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav2.MAV_RESULT_ACCEPTED
+    assert gcs.set_mode(0) == mav2.MAV_RESULT_ACCEPTED
+    drive(sim, gcs, (1500, 1800), 1.0)  # then silence: the RC override times out
+    timeout = sim.autopilot.cfg.rc_timeout_s
+    assert wait_for(lambda: [n for _, n in sim.thrust_events] == [True, False, True], 10.0), (
+        sim.thrust_events
+    )
+    (t0, _), (t1, _), (t2, _) = sim.thrust_events
+    assert t0 <= t1 and t2 - t1 >= 1.0 - 0.2 + timeout  # driven ~1 s, then the timeout
+
+
+def test_node_traces_faults_and_thrust_to_a_file(memory_bus, world, monkeypatch, tmp_path) -> None:
+    import json
+
+    from common.messages import SimFault
+
+    monkeypatch.setattr("sim.node.build_world", lambda sc, res_m: world)
+    trace = tmp_path / "drill" / "trace.jsonl"
+    cfg = SimConfig(sim=SimParams(devices=DevicesConfig(enabled=False)), trace=str(trace))
+    node = SimNode(memory_bus, cfg)
+    node.start()
+    try:
+        assert memory_bus.query(SimFault.TOPIC, SimFault(kind="link_loss", duration_s=0.2)).ok
+
+        def records() -> list[dict]:
+            text = trace.read_text() if trace.exists() else ""
+            return [json.loads(line) for line in text.splitlines()]
+
+        assert wait_for(lambda: len(records()) >= 3, 5.0), records()
+    finally:
+        node.stop()
+    rec = records()
+    assert rec[0]["kind"] == "thrust" and rec[0]["neutral"] is True  # no autopilot: neutral
+    faults = [(r["fault"], r["active"]) for r in rec if r["kind"] == "fault"]
+    assert faults[:2] == [("link_loss", True), ("link_loss", False)], rec
+    on, off = (r["t"] for r in rec if r["kind"] == "fault")
+    assert off - on >= 0.2 - 0.05, rec  # clock seconds, the fault's duration (one tick's slack)
