@@ -46,7 +46,7 @@ test-loop: $(STAMP)
 	$(PY) -m pytest -q -m closed_loop
 
 # The whole missions (tests marked mission): `make demo`'s quick mission with the whole
-# stack at 2x (~11 min, alone), the fault drills on it (every service killed in turn; GPS,
+# stack at 2x (~10 min, alone), the fault drills on it (every service killed in turn; GPS,
 # autopilot-link and router outages; ~10 min each, alone), then the executor's acceptance
 # missions on the example lake, strait open (with a SIGKILL of the executor) and blocked,
 # side by side at ASV_MISSION_SCALE=4 (the default; ~35 min, the longer one). Out of

@@ -816,7 +816,11 @@ def figure(
             zorder=9,
         )
     if track is not None:
-        ax.plot(track[:, 1], track[:, 2], color=TRACK_BLUE, lw=1.4, alpha=0.9, zorder=6)
+        from matplotlib import patheffects
+
+        halo = [patheffects.withStroke(linewidth=3.2, foreground="white", alpha=0.8)]
+        ax.plot(track[:, 1], track[:, 2], color=TRACK_BLUE, lw=1.4, alpha=0.9, zorder=6,
+                path_effects=halo)  # fmt: skip  # a white halo: visible over blue water
         ax.scatter([track[-1, 1]], [track[-1, 2]], marker="^", s=70, c=TRACK_BLUE, zorder=11)
     ax.set_xlim(box[0], box[2])
     ax.set_ylim(box[1], box[3])
