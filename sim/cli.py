@@ -1,8 +1,8 @@
 """``asv sim ...``: simulator tools.
 
     asv sim render [--scenario FILE] [--n N] [--seed S] [--near-shore F] -o DIR
-    asv sim run POLICY [--sim] [--scenario FILE] [--time-scale N] [--report DIR]
-                [--dashboard HOST:PORT] [--services a,b,...] [--timeout S]
+    asv sim run POLICY --sim [--scenario FILE] [--time-scale N] [--report DIR]
+                [--dashboard HOST:PORT] [--services a,b,...] [--timeout S] [--tiles F]
                 (also ``asv mission run``: :mod:`sim.mission`)
 
 ``render`` writes ``N`` stereo frames of the scenario's lake from poses along the mission
@@ -90,13 +90,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     m.add_argument("policy", type=Path, help="policy file (*.policy.json)")
     m.add_argument("--sim", action="store_true", help="against the simulator (the only way yet)")
     m.add_argument("--scenario", default="example", help="scenario TOML (default: example)")
-    m.add_argument("--time-scale", type=float, default=4.0, help="clock s per wall s (4)")
+    m.add_argument(
+        "--time-scale",
+        type=float,
+        default=2.0,
+        help="clock s per wall s (2: what the whole stack keeps up with on 2 cores)",
+    )
     m.add_argument("--report", type=Path, default=Path("out/mission"), help="report folder")
     m.add_argument("--dashboard", default=None, help="webui HOST:PORT (default: a free port)")
     m.add_argument(
         "--services", default=",".join(SERVICES), help="onboard services (comma-separated)"
     )
     m.add_argument("--timeout", type=float, default=None, help="wall s before giving up")
+    m.add_argument(
+        "--tiles", type=Path, default=None, help="base map (.mbtiles) for the dashboard and report"
+    )
+    m.add_argument(
+        "--record", action="store_true", help="record the bus (needs the recorder: issue 23)"
+    )
     a = ap.parse_args(argv)
     if a.cmd == "run":
         return cmd_run(a)
@@ -123,6 +134,23 @@ def cmd_run(a: argparse.Namespace) -> int:
         why = f"unknown services {unknown}" if unknown else "the executor is needed"
         print(f"asv mission run: {why} (known: {', '.join(SERVICES)})", file=sys.stderr)
         return 2
+    if not a.sim:
+        print(
+            "asv mission run: only --sim runs here; on the boat the stack runs under `asv up` "
+            "or systemd and the mission is started from the dashboard",
+            file=sys.stderr,
+        )
+        return 2
+    if a.record:
+        print(
+            "asv mission run: --record needs the MCAP recorder (`asv record`, issue 23), "
+            "which is not built yet",
+            file=sys.stderr,
+        )
+        return 2
+    if a.tiles is not None and not a.tiles.is_file():
+        print(f"asv mission run: --tiles {a.tiles}: no such file", file=sys.stderr)
+        return 2
     if not 0 < a.time_scale <= 16:
         print("asv mission run: --time-scale must be in (0, 16]", file=sys.stderr)
         return 2
@@ -141,6 +169,7 @@ def cmd_run(a: argparse.Namespace) -> int:
             services=services,
             timeout_s=a.timeout,
             dashboard=a.dashboard,
+            tiles=a.tiles,
         )
     except MissionRunError as e:
         print(f"asv mission run: {e}", file=sys.stderr)

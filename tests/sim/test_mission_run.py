@@ -29,6 +29,12 @@ def test_mission_run_refuses_bad_input_before_starting_anything(tmp_path: Path) 
     assert r.returncode == 2 and "time-scale" in r.stderr
     r = run_asv("mission", "run", str(good), "--sim", "--scenario", str(tmp_path / "no.toml"))
     assert r.returncode == 2 and "no.toml" in r.stderr
+    r = run_asv("mission", "run", str(good), "--report", str(tmp_path / "r"))
+    assert r.returncode == 2 and "only --sim" in r.stderr
+    r = run_asv("mission", "run", str(good), "--sim", "--record")
+    assert r.returncode == 2 and "recorder" in r.stderr
+    r = run_asv("mission", "run", str(good), "--sim", "--tiles", str(tmp_path / "no.mbtiles"))
+    assert r.returncode == 2 and "no.mbtiles" in r.stderr
     assert not (tmp_path / "r").exists()
 
 
