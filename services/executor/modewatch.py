@@ -57,10 +57,13 @@ class ModeWatch:
         if not self.outage:
             self._mode_before = mode
             return None
+        # Outcomes are reported only for a recovery under way (a HOLD seen after the
+        # outage); an outage that left the mode as it was ends silently.
+        pending = self._since is not None
         if self._mode_before != "MANUAL" or not armed or mode not in ("HOLD", "MANUAL"):
-            return self._end("cancelled")
+            return self._end("cancelled", pending)
         if mode == "MANUAL":
-            return self._end("restored")
+            return self._end("restored", pending)
         if self._since is None:
             self._since, self._next = t, t
         return None
@@ -95,8 +98,8 @@ class ModeWatch:
             self.outage = True
             self._since = None
 
-    def _end(self, how: Outcome) -> Outcome:
+    def _end(self, how: Outcome, report: bool = True) -> Outcome | None:
         self.outage = False
         self._since = None
         self._mode_before = self._mode if self._link else None
-        return how
+        return how if report else None

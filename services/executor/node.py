@@ -197,7 +197,6 @@ class ExecutorConfig(ServiceConfig):
     status_timeout_s: float = 3.0
     """No ``vehicle/status`` for this long (clock s) counts as an autopilot link outage, after
     which a HOLD the autopilot's failsafe left is undone (services/executor/modewatch.py)."""
-    """Servo queries before the sampler counts as failed."""
     replan_after_s: float = 120.0
     """Onboard replan: clock seconds (default 120) without along-route progress (on a route
     leg, not paused) before the deterministic edge the boat is on counts as blocked."""

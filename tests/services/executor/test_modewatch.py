@@ -23,8 +23,17 @@ def test_an_operators_hold_is_never_undone() -> None:
     w.on_status(1.0, True, "HOLD", True)  # the operator, link up
     assert not w.due(1.0) and not w.outage
     w.on_status(2.0, True, "HOLD", False)  # then an outage: HOLD was the mode before it
-    assert w.on_status(8.0, True, "HOLD", True) == "cancelled"
-    assert not w.due(8.0)
+    assert w.on_status(8.0, True, "HOLD", True) is None  # nothing to undo, nothing to say
+    assert not w.due(8.0) and not w.outage
+    # An outage that left MANUAL as it was (the router down, the bridge's heartbeats to the
+    # autopilot never stopped) ends silently too.
+    w.on_status(9.0, True, "MANUAL", True)
+    w.on_status(10.0, True, "MANUAL", False)
+    assert w.on_status(12.0, True, "MANUAL", True) is None and not w.outage
+    # A recovery under way that the operator ends with another mode: cancelled.
+    w.on_status(13.0, True, "MANUAL", False)
+    assert w.on_status(15.0, True, "HOLD", True) is None and w.due(15.0)
+    assert w.on_status(16.0, True, "AUTO", True) == "cancelled" and not w.due(16.0)
 
 
 def test_a_silent_bridge_is_an_outage_and_a_disarmed_boat_is_left_alone() -> None:
@@ -34,7 +43,8 @@ def test_a_silent_bridge_is_an_outage_and_a_disarmed_boat_is_left_alone() -> Non
     assert w.on_status(5.0, True, "HOLD", True) is None and w.due(5.0)
     w2 = ModeWatch(status_timeout_s=3.0)
     w2.on_status(0.0, True, "MANUAL", True)
-    assert w2.on_status(10.0, False, "HOLD", True) == "cancelled"  # gap, came back disarmed
+    assert w2.on_status(10.0, False, "HOLD", True) is None  # gap, came back disarmed
+    assert not w2.outage and not w2.due(10.0)
 
 
 def test_the_recovery_gives_up_after_its_time() -> None:
