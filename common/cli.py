@@ -16,6 +16,7 @@ default to ``$ASV_VEHICLE`` and ``$ASV_ZENOH_CONNECT`` or the local router
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -128,7 +129,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 
 def cmd_up(args: argparse.Namespace) -> int:
     from common.config import ConfigError
-    from common.supervisor import Supervisor, load_stack
+    from common.supervisor import StackRunningError, Supervisor, load_stack
 
     if args.sim and args.stack:
         print("asv up: --sim and --stack are exclusive", file=sys.stderr)
@@ -140,9 +141,21 @@ def cmd_up(args: argparse.Namespace) -> int:
         print(f"asv up: {e}", file=sys.stderr)
         return 2
     if args.time_scale is not None:
+        if not (math.isfinite(args.time_scale) and args.time_scale > 0):
+            print(f"asv up: --time-scale must be a finite number > 0, got {args.time_scale}",
+                  file=sys.stderr)  # fmt: skip
+            return 2
         stack.stack.time_scale = args.time_scale
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration >= 0):
+        print(f"asv up: --duration must be a finite number >= 0, got {args.duration}",
+              file=sys.stderr)  # fmt: skip
+        return 2
     sup = Supervisor(stack, host=args.host)
-    return sup.run(duration=args.duration)
+    try:
+        return sup.run(duration=args.duration)
+    except StackRunningError as e:
+        print(f"asv up: {e}", file=sys.stderr)
+        return 1
 
 
 def stack_path(path: Path) -> Path:

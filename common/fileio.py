@@ -4,7 +4,10 @@ A reader never sees a half-written file: the data goes to a temporary file in
 the same folder, is flushed and fsync'ed, then renamed over the target (an
 atomic replace on POSIX), and the folder is fsync'ed so the rename survives a
 power cut. Logs are appended a whole line per ``write`` (:func:`append_line`), so a
-crash loses at most the line being written.
+crash loses at most the line being written. Only a regular file (or nothing) is ever
+replaced or appended to: a symlink, FIFO, device node, socket or folder at the target is
+refused with :class:`NotRegularFileError` (``-o /dev/null`` as root would otherwise
+replace ``/dev/null``).
 """
 
 from __future__ import annotations
@@ -12,10 +15,38 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import stat
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+
+
+class NotRegularFileError(OSError):
+    """The target exists and is not a regular file (a symlink, FIFO, device, ...)."""
+
+
+_KINDS = (
+    (stat.S_ISLNK, "a symbolic link"),
+    (stat.S_ISDIR, "a folder"),
+    (stat.S_ISFIFO, "a FIFO"),
+    (stat.S_ISCHR, "a character device"),
+    (stat.S_ISBLK, "a block device"),
+    (stat.S_ISSOCK, "a socket"),
+)
+
+
+def check_target(path: str | Path) -> None:
+    """Refuse (:class:`NotRegularFileError`, naming what it is) a ``path`` that exists and
+    is not a regular file; an absent path or a regular file passes."""
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return
+    if stat.S_ISREG(st.st_mode):
+        return
+    what = next((name for test, name in _KINDS if test(st.st_mode)), "not a regular file")
+    raise NotRegularFileError(f"refusing to write {path}: it is {what}, not a regular file")
 
 
 @contextlib.contextmanager
@@ -25,8 +56,11 @@ def atomic_target(
     """Yield a temporary path beside ``path`` for a writer (rasterio, matplotlib, ...) to
     fill; on success it is fsync'ed, given the umask's permissions (or ``mode``, e.g. 0o600
     for a secret: the temporary file is created 0600, so it is never readable by others)
-    and renamed over ``path``; on any error it is removed and ``path`` is left as it was."""
+    and renamed over ``path``; on any error it is removed and ``path`` is left as it was.
+    A ``path`` that is not a regular file is refused (:func:`check_target`), before and
+    again just before the rename."""
     p = Path(path)
+    check_target(p)
     p.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp_name = tempfile.mkstemp(prefix=f".{p.name}.", suffix=suffix, dir=p.parent)
     os.close(fd)
@@ -40,6 +74,7 @@ def atomic_target(
             os.umask(umask)
             mode = 0o666 & ~umask
         os.chmod(tmp, mode)
+        check_target(p)
         os.replace(tmp, p)
     except BaseException:
         tmp.unlink(missing_ok=True)
@@ -80,10 +115,13 @@ def atomic_write_json(path: str | Path, obj: Any, indent: int | None = 1) -> Pat
 
 def append_line(path: str | Path, line: str, fsync: bool = True) -> None:
     """Append ``line`` and a newline to ``path`` (created with its folder) in one
-    ``write`` loop on an ``O_APPEND`` descriptor, then fsync unless ``fsync`` is false."""
+    ``write`` loop on an ``O_APPEND`` descriptor, then fsync unless ``fsync`` is false.
+    Only a regular file is appended to (:func:`check_target`; the open does not follow a
+    symlink either)."""
     p = Path(path)
+    check_target(p)
     p.parent.mkdir(parents=True, exist_ok=True)
-    fd = os.open(p, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
+    fd = os.open(p, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK, 0o666)
     try:
         view = memoryview((line + "\n").encode("utf-8"))
         while view:

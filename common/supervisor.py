@@ -14,6 +14,8 @@ A stack file is TOML (documented in ``docs/architecture.md``, example in
     backoff_s = 0.5                     # first restart delay, doubled per quick crash
     backoff_max_s = 30.0
     stable_s = 10.0                     # a child up this long resets its backoff
+    max_quick_failures = 5              # this many quick crashes in a row: given up
+    watchdog_s = 15.0                   # no health/<name> for this long (wall s): restart
 
     [env]                               # extra environment for every child
     OMP_NUM_THREADS = "1"
@@ -42,12 +44,25 @@ a child gets SIGTERM when the supervisor dies (``PR_SET_PDEATHSIG``), so a kille
 ``asv up`` leaves no orphans. Start order does not matter to the services (they
 wait for their router, ``common.bus``); the supervisor starts the router first
 and waits until its port accepts (``router_wait_s``) so the others find it at once.
+
+A child that cannot be started (its ``cmd`` does not exist), that exits 2 (it refused its
+configuration or arguments: it would every time) or that crashes ``max_quick_failures``
+times in a row, each within ``stable_s`` of its start, is given up: the reason is logged,
+the stack is stopped and :meth:`Supervisor.run` (``asv up``) returns 1. A service (a
+``run = NAME`` child, or a ``cmd`` child named NAME) heard on ``health/NAME`` that falls
+silent for ``watchdog_s`` wall s (alive but hung) is killed and restarted, as systemd's
+``WatchdogSec`` would. One supervisor per vehicle id at a time: a second one is refused
+(:class:`StackRunningError`; a lock file per vehicle in the supervisor's state folder,
+released by the kernel when its holder dies), and so is a stack whose router address is
+already taken.
 """
 
 from __future__ import annotations
 
 import ctypes
+import fcntl
 import logging
+import math
 import os
 import signal
 import socket
@@ -107,6 +122,11 @@ class StackSection:
     stable_s: float = 10.0
     stop_timeout_s: float = 5.0
     router_wait_s: float = 10.0
+    max_quick_failures: int = 5
+    """Crashes in a row, each within ``stable_s`` of the start, before a child is given up."""
+    watchdog_s: float = 15.0
+    """Wall s without ``health/<name>`` from a service heard before: killed and restarted
+    (0 = no watchdog)."""
 
 
 @dataclass
@@ -125,8 +145,17 @@ class Stack:
             raise ValueError(f"duplicate process names {dup}")
         if "router" in names and self.stack.start_router:
             raise ValueError("a process is named 'router' while start_router = true")
-        if self.stack.time_scale <= 0:
-            raise ValueError(f"stack.time_scale must be > 0, got {self.stack.time_scale}")
+        st = self.stack
+        if not (math.isfinite(st.time_scale) and st.time_scale > 0):
+            raise ValueError(f"stack.time_scale must be a finite number > 0, got {st.time_scale}")
+        for name in ("backoff_s", "backoff_max_s", "stable_s", "stop_timeout_s", "router_wait_s"):
+            v = getattr(st, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"stack.{name} must be a finite number > 0, got {v}")
+        if not (math.isfinite(st.watchdog_s) and st.watchdog_s >= 0):
+            raise ValueError(f"stack.watchdog_s must be >= 0 (0 = off), got {st.watchdog_s}")
+        if st.max_quick_failures < 1:
+            raise ValueError(f"stack.max_quick_failures must be >= 1, got {st.max_quick_failures}")
         if self.stack.listen and self.stack.router not in self.stack.listen:
             raise ValueError(
                 f"stack.listen {self.stack.listen} does not include stack.router "
@@ -287,12 +316,16 @@ class Child:
         self.next_start = 0.0
         self.hold_until = 0.0  # no restart before this (monotonic s; Supervisor.kill)
         self.done = False
+        self.failed = ""  # why it was given up ("" = it was not)
+        self.heard = 0.0  # monotonic s of its latest health/<name> since its start (0 = none)
 
     @property
     def pid(self) -> int | None:
         return self.proc.pid if self.proc else None
 
     def start(self) -> None:
+        """Start the process (OSError when it cannot be: no such command, not executable)."""
+        self.heard = 0.0
         self.proc = subprocess.Popen(
             self.argv,
             env=self.env,
@@ -329,6 +362,46 @@ def _relay(name: str, stream: IO[bytes] | None) -> None:
         out.flush()
 
 
+class StackRunningError(RuntimeError):
+    """The stack (its vehicle id, or its router's address) is already running."""
+
+
+def stack_lock(vehicle: str) -> int:
+    """Take the per-vehicle supervisor lock (an ``flock`` on
+    ``state_dir("supervisor")/<vehicle>.lock``, which holds the holder's pid); returns the
+    open descriptor (the lock lives as long as it, or the process); StackRunningError
+    naming the holder when another process has it."""
+    from common.fileio import state_dir
+
+    path = state_dir("supervisor") / f"{vehicle}.lock"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+        os.close(fd)
+        raise StackRunningError(
+            f"the stack of vehicle {vehicle!r} is already running (supervisor pid {holder}, "
+            f"lock {path}); stop it first"
+        ) from None
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+    return fd
+
+
+def router_taken(endpoint: str) -> bool:
+    """Whether something already accepts connections on a TCP router endpoint."""
+    addr = tcp_address(endpoint)
+    if addr is None:
+        return False
+    try:
+        with socket.create_connection(addr, timeout=0.5):
+            return True
+    except OSError:
+        return False
+
+
 class Supervisor:
     """Starts a stack's children, restarts them with backoff, stops them all."""
 
@@ -342,14 +415,46 @@ class Supervisor:
             for ln in launches(stack, host=host, epoch=self.epoch)
         ]
         self._stop = threading.Event()
+        self._lock_fd: int | None = None
+        self._bus = None  # the watchdog's health subscription (common.bus.Bus)
 
     def child(self, name: str) -> Child:
         return next(c for c in self.children if c.spec.name == name)
 
-    def start(self) -> None:
-        """Start every child; after the router, wait until it listens (bounded)."""
-        for c in self.children:
+    @property
+    def failed(self) -> list[Child]:
+        """The children given up."""
+        return [c for c in self.children if c.failed]
+
+    def _give_up(self, c: Child, why: str) -> None:
+        c.failed, c.done = why, True
+        log.error("%s given up: %s", c.spec.name, why)
+
+    def _launch(self, c: Child) -> bool:
+        """Start ``c``; a command that cannot be started is given up (False)."""
+        try:
             c.start()
+        except OSError as e:
+            self._give_up(c, f"cannot start {c.argv[0]!r}: {e.strerror or e}")
+            return False
+        return True
+
+    def start(self) -> None:
+        """Refuse a stack already running (StackRunningError), then start every child;
+        after the router, wait until it listens (bounded); then the health watchdog."""
+        s = self.stack.stack
+        self._lock_fd = stack_lock(s.vehicle)
+        if s.start_router and any(c.spec.name == "router" for c in self.children):
+            taken = [ep for ep in router_listen(self.stack) if router_taken(ep)]
+            if taken:
+                self._release()
+                raise StackRunningError(
+                    f"something already listens on {', '.join(taken)} (another stack's "
+                    "router?); stop it or give this stack another router address"
+                )
+        for c in self.children:
+            if not self._launch(c):
+                continue
             if c.spec.name == "router" and c.spec.run == "router":
                 ep, proc = self.stack.stack.router, c.proc
                 assert proc is not None
@@ -363,6 +468,31 @@ class Supervisor:
                         wait_s,
                         proc.poll(),
                     )
+        if s.watchdog_s > 0 and any(c.spec.name != "router" for c in self.children):
+            self._watch_health()
+
+    def _watch_health(self) -> None:
+        """Subscribe to ``health/*`` on the stack's router: each arrival marks its service
+        heard (wall time) for the watchdog."""
+        from common.bus import Bus, BusConfig
+        from common.messages import Health
+
+        s = self.stack.stack
+        # health/<service>: a `run = NAME` child's NAME, a `cmd` child's process name
+        by_run = {c.spec.run or c.spec.name: c for c in self.children if c.spec.name != "router"}
+
+        def heard(topic: str, m: Health) -> None:
+            c = by_run.get(topic.split("/", 1)[1])
+            if c is not None and c.pid is not None and m.counters.get("pid") == c.pid:
+                c.heard = time.monotonic()  # this process's own beat, not its predecessor's
+
+        self._bus = Bus(BusConfig(mode="client", connect=[s.router], vehicle=s.vehicle))
+        self._bus.subscribe("health/*", heard, msg_type=Health)
+
+    def _release(self) -> None:
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)
+            self._lock_fd = None
 
     def poll(self) -> None:
         """Reap exited children and (re)start the due ones; call periodically."""
@@ -375,10 +505,21 @@ class Supervisor:
             if rc is None:
                 if now - c.started_at >= s.stable_s:
                     c.quick_failures = 0
+                if s.watchdog_s > 0 and c.heard and now - c.heard > s.watchdog_s:
+                    log.error(
+                        "%s: no health for %.0f s (hung?): killing it for a restart",
+                        c.spec.name,
+                        now - c.heard,
+                    )
+                    c.heard = 0.0
+                    c.signal(signal.SIGKILL)
                 continue
             if c.next_start == 0.0:
                 c.signal(signal.SIGKILL)  # whatever the child left in its process group
                 up = now - c.started_at
+                if rc == 2:
+                    self._give_up(c, "exited 2: it refused its configuration or arguments")
+                    continue
                 restart = c.spec.restart == "always" or (c.spec.restart == "on-failure" and rc != 0)
                 if not restart:
                     log.warning(
@@ -390,6 +531,13 @@ class Supervisor:
                     c.done = True
                     continue
                 c.quick_failures = c.quick_failures + 1 if up < s.stable_s else 1
+                if c.quick_failures >= s.max_quick_failures:
+                    self._give_up(
+                        c,
+                        f"exited with {rc} {c.quick_failures} times in a row, each within "
+                        f"{s.stable_s:g} s of its start",
+                    )
+                    continue
                 delay = min(s.backoff_max_s, s.backoff_s * 2 ** (c.quick_failures - 1))
                 c.next_start = max(now + delay, c.hold_until)
                 log.warning(
@@ -402,7 +550,7 @@ class Supervisor:
             elif now >= c.next_start:
                 c.next_start = 0.0
                 c.restarts += 1
-                c.start()
+                self._launch(c)
 
     def kill(self, name: str, sig: int = signal.SIGKILL, down_s: float = 0.0) -> int:
         """Send ``sig`` to child ``name``'s process group (a fault drill: ``kill -9``) and
@@ -425,6 +573,9 @@ class Supervisor:
     def stop(self) -> None:
         """SIGTERM every child (router last), SIGKILL what is left after the timeout."""
         self._stop.set()
+        if self._bus is not None:
+            self._bus.close()
+            self._bus = None
         order = [c for c in self.children if c.spec.name != "router"]
         order += [c for c in self.children if c.spec.name == "router"]
         for c in order:
@@ -439,6 +590,7 @@ class Supervisor:
                 log.warning("%s did not stop in time; killing", c.spec.name)
                 c.signal(signal.SIGKILL)
                 c.proc.wait(timeout=5)
+        self._release()
         log.info("all children stopped")
 
     def request_stop(self) -> None:
@@ -446,7 +598,8 @@ class Supervisor:
         self._stop.set()
 
     def run(self, duration: float | None = None) -> int:
-        """Start, supervise until SIGINT/SIGTERM (or ``duration`` s), stop all. Returns 0."""
+        """Start, supervise until SIGINT/SIGTERM (or ``duration`` s, or a child given up),
+        stop all. Returns 0, or 1 when a child was given up (each one's reason logged)."""
 
         def on_signal(signum: int, _frame: object) -> None:
             log.info("received %s; stopping the stack", signal.Signals(signum).name)
@@ -454,16 +607,18 @@ class Supervisor:
 
         signal.signal(signal.SIGINT, on_signal)
         signal.signal(signal.SIGTERM, on_signal)
-        self.start()
         t_end = None if duration is None else time.monotonic() + duration
         try:
-            while not self._stop.wait(0.2):
+            self.start()
+            while not self.failed and not self._stop.wait(0.2):
                 self.poll()
                 if t_end is not None and time.monotonic() >= t_end:
                     break
         finally:
             self.stop()
-        return 0
+        for c in self.failed:
+            log.error("stack stopped: %s was given up (%s)", c.spec.name, c.failed)
+        return 1 if self.failed else 0
 
 
 class RunningStack:

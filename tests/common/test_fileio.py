@@ -40,3 +40,30 @@ def test_json_refuses_nan_and_changes_nothing(tmp_path: Path) -> None:
     with pytest.raises(ValueError):
         atomic_write_json(p, {"x": float("nan")})
     assert json.loads(p.read_text()) == {"x": 1.0}
+
+
+@pytest.mark.parametrize("kind", ["symlink", "fifo", "folder", "device"])
+def test_anything_but_a_regular_file_is_refused_and_left_alone(tmp_path: Path, kind: str) -> None:
+    from common.fileio import NotRegularFileError, append_line
+
+    target = tmp_path / "out.json"
+    real = tmp_path / "real.txt"
+    real.write_text("precious")
+    if kind == "symlink":
+        target.symlink_to(real)
+    elif kind == "fifo":
+        os.mkfifo(target)
+    elif kind == "folder":
+        target.mkdir()
+    else:
+        target = Path("/dev/null")  # as root, a rename would replace the device node
+    before = os.lstat(target)
+    with pytest.raises(NotRegularFileError, match="not a regular file"):
+        atomic_write_json(target, {"a": 1})
+    with pytest.raises(NotRegularFileError):
+        append_line(target, "x")
+    after = os.lstat(target)
+    assert (after.st_mode, after.st_ino) == (before.st_mode, before.st_ino)
+    assert real.read_text() == "precious"
+    leftovers = [p.name for p in target.parent.iterdir() if p.name.startswith(".out.json.")]
+    assert leftovers == []

@@ -18,14 +18,18 @@ from common.messages import Health
 from common.supervisor import (
     ProcessSpec,
     Stack,
+    StackRunningError,
     StackSection,
     Supervisor,
     die_with_parent,
     load_stack,
+    router_taken,
 )
 
 
-def write_stack(tmp_path: Path, vehicle: str, port: int, extra: str = "") -> Path:
+def write_stack(
+    tmp_path: Path, vehicle: str, port: int, extra: str = "", stack_extra: str = ""
+) -> Path:
     p = tmp_path / "stack.toml"
     p.write_text(f"""
 [stack]
@@ -33,6 +37,7 @@ vehicle = "{vehicle}"
 router = "tcp/127.0.0.1:{port}"
 backoff_s = 0.2
 stable_s = 2.0
+{stack_extra}
 
 [env]
 ASV_TEST_MARK = "1"
@@ -121,8 +126,9 @@ def test_a_killed_supervisor_leaves_no_orphans(tmp_path: Path, vehicle: str) -> 
         assert wait_for(lambda: {"health/ticker", "health/router"} <= set(pids), timeout=20)
         sup.kill()
         sup.wait()
-        assert wait_for(lambda: not any(alive(p) for p in pids.values()), timeout=10), (
-            f"orphans left: {[n for n, p in pids.items() if alive(p)]}"
+        # Gone within 2 s (issue 22; 0.04 s measured: SIGTERM from the kernel at once).
+        assert wait_for(lambda: not any(alive(p) for p in pids.values()), timeout=2.0), (
+            f"orphans left 2 s after: {[n for n, p in pids.items() if alive(p)]}"
         )
     finally:
         bus.close()
@@ -289,3 +295,103 @@ def test_tcp_address_and_wait_listening() -> None:
         s.bind(("127.0.0.1", port))
         s.listen()
         assert wait_listening(f"tcp/127.0.0.1:{port}", 5)
+
+
+def up_once(stack: Path, *flags: str, timeout: float = 90.0) -> subprocess.CompletedProcess:
+    """`asv up --stack STACK FLAGS` to its end."""
+    return subprocess.run(
+        [sys.executable, "-m", "asv_cli", "up", "--stack", str(stack), *flags],
+        env=child_env(),
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+def ticker_pids(port: int, vehicle: str) -> tuple[Bus, list[int]]:
+    """A client on the stack's router and the pids the ticker's health names, as they come."""
+    bus = Bus(BusConfig(mode="client", connect=[f"tcp/127.0.0.1:{port}"], vehicle=vehicle))
+    bus.require_connected(20)
+    pids: list[int] = []
+    bus.subscribe("health/ticker", lambda h: pids.append(h.counters["pid"]), msg_type=Health)
+    return bus, pids
+
+
+def test_a_second_supervisor_of_a_running_stack_is_refused(tmp_path: Path, vehicle: str) -> None:
+    port = free_port()
+    stack = write_stack(tmp_path, vehicle, port)
+    first = start_up(stack)
+    bus, pids = ticker_pids(port, vehicle)
+    try:
+        assert wait_for(lambda: pids, timeout=20), "no heartbeat from the first stack"
+        second = up_once(stack, "--duration", "5")
+        assert second.returncode == 1, second.stderr[-2000:]
+        assert "already running" in second.stderr and f"pid {first.pid}" in second.stderr
+        # Another vehicle id on the same router address: refused too, for the address.
+        (tmp_path / "b").mkdir()
+        third = up_once(write_stack(tmp_path / "b", "x" + vehicle, port), "--duration", "5")
+        assert third.returncode == 1 and "already listens on" in third.stderr, third.stderr
+        n = len(pids)
+        assert wait_for(lambda: len(pids) >= n + 2, timeout=10)  # the first one goes on
+        assert first.poll() is None and len(set(pids)) == 1  # its ticker never restarted
+    finally:
+        bus.close()
+        first.send_signal(signal.SIGINT)
+        first.wait(timeout=30)
+
+
+def test_a_child_that_can_never_start_is_given_up_and_up_exits_1(
+    tmp_path: Path, vehicle: str
+) -> None:
+    port = free_port()
+    ghost = '\n[[process]]\nname = "ghost"\ncmd = ["/nonexistent/asv-ghost"]\n'
+    r = up_once(write_stack(tmp_path, vehicle, port, extra=ghost), "--duration", "60")
+    assert r.returncode == 1, r.stderr[-2000:]
+    assert "ghost given up: cannot start '/nonexistent/asv-ghost'" in r.stderr
+    assert "Traceback" not in r.stderr
+    assert not router_taken(f"tcp/127.0.0.1:{port}")  # the router stopped with the rest
+
+
+def test_refused_config_and_crash_loops_are_given_up(vehicle: str) -> None:
+    stack = Stack(
+        stack=StackSection(
+            vehicle=vehicle, start_router=False, backoff_s=0.05, max_quick_failures=3
+        ),
+        process=[
+            ProcessSpec(name="refuses", cmd=[sys.executable, "-c", "raise SystemExit(2)"]),
+            ProcessSpec(name="crashes", cmd=[sys.executable, "-c", "raise SystemExit(3)"]),
+        ],
+    )
+    sup = Supervisor(stack)
+    sup.start()
+    try:
+        assert wait_for(lambda: (sup.poll(), len(sup.failed) == 2)[1], timeout=30, step=0.02)
+        with pytest.raises(StackRunningError, match="already running"):
+            Supervisor(stack).start()  # the first still holds the vehicle's lock
+    finally:
+        sup.stop()
+    refuses, crashes = sup.child("refuses"), sup.child("crashes")
+    assert "exited 2" in refuses.failed and refuses.restarts == 0  # never retried
+    assert "3 times in a row" in crashes.failed and crashes.restarts == 2
+    again = Supervisor(stack)  # the lock went with the first: a new one may start
+    again.start()
+    again.stop()
+
+
+def test_a_hung_service_is_killed_and_restarted_by_the_watchdog(
+    tmp_path: Path, vehicle: str
+) -> None:
+    port = free_port()
+    up = start_up(write_stack(tmp_path, vehicle, port, stack_extra="watchdog_s = 3.0"))
+    bus, pids = ticker_pids(port, vehicle)
+    try:
+        assert wait_for(lambda: pids, timeout=20), "no heartbeat"
+        hung = pids[-1]
+        os.kill(hung, signal.SIGSTOP)  # alive, silent: only a watchdog can tell
+        assert wait_for(lambda: pids[-1] != hung, timeout=60), "the hung ticker was not restarted"
+        assert wait_for(lambda: not alive(hung), timeout=10)
+    finally:
+        bus.close()
+        up.send_signal(signal.SIGINT)
+        up.wait(timeout=30)
