@@ -404,11 +404,12 @@ def run(tmp: Path, t_begin: float) -> dict[str, Any]:
                 lambda: query_ok(bus, "vehicle/command", VehicleCommand(op="arm")), 60, 0.5
             ):
                 raise BenchError(f"could not arm; {watch.said()}")
-            mode = VehicleCommand(op="mode", mode="MANUAL")
-            if not wait_until(lambda: query_ok(bus, "vehicle/command", mode), 20, 0.5):
+            # a new command per try: each stamped now (a stale one is refused as a replay)
+            mode = lambda: VehicleCommand(op="mode", mode="MANUAL")  # noqa: E731
+            if not wait_until(lambda: query_ok(bus, "vehicle/command", mode()), 20, 0.5):
                 raise BenchError(f"could not set MANUAL; {watch.said()}")
-            start = ExecutorCommand(op="start")
-            if not wait_until(lambda: query_ok(bus, "executor/command", start), 60, 0.5):
+            start = lambda: ExecutorCommand(op="start")  # noqa: E731
+            if not wait_until(lambda: query_ok(bus, "executor/command", start()), 60, 0.5):
                 raise BenchError(f"the executor did not start; {watch.said()}")
             log.info("mission started (armed, MANUAL, executor start)")
             probe = Probe(st.router, origin)

@@ -140,13 +140,13 @@ class MissionWatch:
             raise MissionRunError(f"no sim/truth in 60 s; {self.said()}")
         if not wait(lambda: self.query("vehicle/command", VehicleCommand(op="arm")), 60.0):
             raise MissionRunError(f"could not arm; {self.said()}")
-        manual = VehicleCommand(op="mode", mode="MANUAL")
-        if not wait(lambda: self.query("vehicle/command", manual), 20.0):
+        # A new command per try: each stamped now (a stale stamp is refused as a replay).
+        manual = lambda: VehicleCommand(op="mode", mode="MANUAL")  # noqa: E731
+        if not wait(lambda: self.query("vehicle/command", manual()), 20.0):
             raise MissionRunError(f"could not set MANUAL; {self.said()}")
 
     def start(self, wait: Callable[[Callable[[], bool], float], bool]) -> None:
-        start = ExecutorCommand(op="start")
-        if not wait(lambda: self.query("executor/command", start), 60.0):
+        if not wait(lambda: self.query("executor/command", ExecutorCommand(op="start")), 60.0):
             raise MissionRunError(f"the executor did not start; {self.said()}")
 
     def said(self) -> str:

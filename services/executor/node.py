@@ -113,6 +113,7 @@ import numpy as np
 from common import clock
 from common.config import ConfigError, load, require_positive
 from common.fileio import state_dir
+from common.freshness import stale_command
 from common.geo import Origin, geodetic_to_enu
 from common.messages import (
     ExecutorCommand,
@@ -194,6 +195,9 @@ class ExecutorConfig(ServiceConfig):
     """Timeout of one ``vehicle/command`` servo query (s)."""
     sampler_attempts: int = 3
     """Servo queries before the sampler counts as failed."""
+    max_command_age_s: float = 10.0
+    """``executor/command`` stamped further than this (clock s) from the executor's clock is
+    refused: a replay (``common.freshness``)."""
     status_timeout_s: float = 3.0
     """No ``vehicle/status`` for this long (clock s) counts as an autopilot link outage, after
     which a HOLD the autopilot's failsafe left is undone (services/executor/modewatch.py)."""
@@ -220,6 +224,7 @@ class ExecutorConfig(ServiceConfig):
                 "sampler_timeout_s",
                 "sampler_attempts",
                 "status_timeout_s",
+                "max_command_age_s",
                 "replan_after_s",
                 "replan_no_progress_m",
             ),
@@ -684,9 +689,10 @@ class ExecutorNode(Service):
     def _fire_sampler(self, trig: TriggerSampler, t_trigger: float, m: Mission) -> None:
         """The servo query (on its own thread), then the record and ``sample_done``."""
         cfg = self.cfg
-        req = VehicleCommand(op="servo", channel=trig.channel, pwm=trig.pwm)
         error = ""
         for attempt in range(1, cfg.sampler_attempts + 1):
+            # A new message per try: each stamped now (a stale stamp is refused as a replay).
+            req = VehicleCommand(op="servo", channel=trig.channel, pwm=trig.pwm)
             reply = self.query(VehicleCommand.TOPIC, req, timeout=cfg.sampler_timeout_s)
             if reply.ok:
                 error = ""
@@ -861,6 +867,9 @@ class ExecutorNode(Service):
         self._event("command", text, data, t)
 
     def _command(self, req: ExecutorCommand, t: float) -> Reply:
+        stale = stale_command(req.stamp, t, self.cfg.max_command_age_s)
+        if stale is not None:
+            return Reply(ok=False, error=stale)
         if self.refusal:
             return Reply(ok=False, error=f"the executor refused to run: {self.refusal}")
         if req.op == "load":

@@ -77,8 +77,8 @@ def main() -> int:
             silent = wait_for_health(bus, ("sim", *SERVICES), 60.0)
             assert not silent, silent
             assert until(lambda: bus.query("vehicle/command", VehicleCommand(op="arm")).ok, 60)
-            manual = VehicleCommand(op="mode", mode="MANUAL")
-            assert until(lambda: bus.query("vehicle/command", manual).ok, 20)
+            manual = lambda: VehicleCommand(op="mode", mode="MANUAL")  # noqa: E731 (fresh stamps)
+            assert until(lambda: bus.query("vehicle/command", manual()).ok, 20)
             samples: list[list] = []
             lock = threading.Lock()
             t0 = time.monotonic()

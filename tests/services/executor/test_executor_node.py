@@ -347,6 +347,20 @@ def test_operator_commands_are_answered_ok_or_with_the_reason(
     assert c["commands_ok"] == 6 and c["commands_refused"] == 8
 
 
+def test_a_replayed_or_stale_command_is_refused_and_changes_nothing(make, bus: Bus) -> None:  # noqa: ANN001
+    rig = make()
+    age = rig.node.cfg.max_command_age_s
+    for stamp, why in ((0.0, "not a clock time"), (rig.t - age - 1.0, "ago"),
+                       (rig.t + age + 1.0, "future")):  # fmt: skip
+        r = bus.query(ExecutorCommand.TOPIC, ExecutorCommand(op="start", stamp=stamp), 5.0)
+        assert not r.ok and why in r.error, r.error
+    assert rig.node.mission is not None and rig.node.mission.walker.phase == "idle"
+    assert rig.node.counters["commands_refused"] == 3
+    r = bus.query(ExecutorCommand.TOPIC, ExecutorCommand(op="start", stamp=rig.t - age + 1), 5.0)
+    assert r.ok, r.error  # within the age: acted on
+    assert rig.node.mission.walker.phase == "moving"
+
+
 @pytest.mark.parametrize("downtime_counts", [False, True])
 def test_a_new_node_on_the_state_dir_resumes_the_attempt_with_its_elapsed_time(
     make,  # noqa: ANN001
