@@ -54,6 +54,14 @@ def lookup(tab: dict[str, str], key: str) -> str | None:
 
 
 PROJECT = table((ROOT / "docs" / "architecture.md").read_text(), 1)
+PROJECT_NOTES = table((ROOT / "docs" / "architecture.md").read_text(), 2)
+
+
+def addition(key: str) -> bool:
+    """A key the project adds to DESIGN's tables, documented as such in its own table (the
+    notes cell starts "not in DESIGN", with the reason): e.g. ``sim/fault``."""
+    note = lookup(PROJECT_NOTES, key)
+    return note is not None and note.startswith("not in DESIGN")
 
 
 def test_every_built_process_has_a_node_class() -> None:
@@ -91,10 +99,14 @@ def test_outputs_and_calls_are_designs_and_their_from_column_names_the_node(
     ports = node.ports()
     # A topic's "from" is its publisher; a queryable's "from" lists who may query it.
     for key in [*ports["outputs"], *ports["calls"]]:
+        if addition(key):
+            continue
         frm = lookup(design, key)
         assert frm is not None, f"{node.name} uses {key}, which DESIGN does not list"
         assert node.name in frm or "every service" in frm, f"{key}: DESIGN says from {frm!r}"
     for key in [*ports["inputs"], *ports["serves"]]:
+        if addition(key):
+            continue
         assert lookup(design, key) is not None, f"{node.name} uses {key}, not in DESIGN"
 
 
