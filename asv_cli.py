@@ -155,17 +155,26 @@ def cmd_demo(args: argparse.Namespace) -> int:
     (``stacks/sim.toml``) for ``--duration`` seconds, ``asv status`` and a map snapshot.
 
     The stack runs on free loopback ports with a random vehicle id (so the demo runs
-    beside ``asv up --sim`` or another demo); ``--stack FILE`` runs that file as it is."""
+    beside ``asv up --sim`` or another demo); ``--stack FILE`` runs that file as it is.
+    Bad input (a flag out of bounds, a ``--stack`` file that does not load) is refused,
+    exit 2, before anything is written."""
     import time
 
     from common import bustools
     from common.bus import BusError
-    from common.cli import STACKS
+    from common.cli import STACKS, check_flags
     from common.config import ConfigError
-    from common.supervisor import RunningStack, load_stack
+    from common.supervisor import RunningStack, Stack, load_stack
     from mission.demo import print_summary, run_offline
+    from sim.cli import MISSION_FLAGS
     from sim.stack import SimStack
 
+    try:
+        check_flags(args, {**MISSION_FLAGS, "--duration": {"ge": 0}})
+        given: Stack | None = load_stack(Path(args.stack)) if args.stack else None
+    except ConfigError as e:
+        print(f"asv demo: {e}", file=sys.stderr)
+        return 2
     out = Path(args.out)
     print(
         "== 1/2 offline: example lake, water probability -> graph -> exact policy -> pictures",
@@ -181,8 +190,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     if args.mission != "none" and not args.stack:
         return _demo_mission(args, out, res.policy, tiles)
     try:
-        if args.stack:
-            stack = load_stack(Path(args.stack))
+        if given is not None:
+            stack = given
             running: RunningStack | SimStack = RunningStack(stack)
         else:
             stack = load_stack(STACKS / "sim.toml")

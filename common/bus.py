@@ -44,6 +44,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, TypeVar
 
 import zenoh
@@ -55,6 +56,8 @@ log = logging.getLogger("asv.bus")
 
 ENV_VEHICLE = "ASV_VEHICLE"
 ENV_CONNECT = "ASV_ZENOH_CONNECT"
+ENV_USER = "ASV_ZENOH_USER"
+ENV_PASSWORD_FILE = "ASV_ZENOH_PASSWORD_FILE"
 DEFAULT_VEHICLE = "heron"
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
 ROOT = "asv"
@@ -74,7 +77,11 @@ class BusConfig:
     ``router`` (``asv run router``). ``connect``/``listen``: Zenoh endpoints
     such as ``tcp/127.0.0.1:7447``. ``vehicle``: the id under ``asv/``; empty
     means ``$ASV_VEHICLE`` or ``heron``. ``connect`` empty in client mode means
-    ``$ASV_ZENOH_CONNECT`` (comma-separated) or the local router.
+    ``$ASV_ZENOH_CONNECT`` (comma-separated) or the local router. ``user`` /
+    ``password_file``: Zenoh user/password authentication to the router (``common.acl``;
+    empty = ``$ASV_ZENOH_USER`` / ``$ASV_ZENOH_PASSWORD_FILE``, else none). A router's
+    ``auth_dictionary`` (``user:password`` lines) makes it refuse any other client, and its
+    ``acl_file`` (JSON: Zenoh's ``access_control``) filters what each user may send.
     """
 
     mode: str = "client"
@@ -82,6 +89,10 @@ class BusConfig:
     listen: list[str] = field(default_factory=list)
     vehicle: str = ""
     multicast_scouting: bool = False
+    user: str = ""
+    password_file: str = ""
+    auth_dictionary: str = ""
+    acl_file: str = ""
 
     def resolved(self) -> BusConfig:
         """A copy with the environment defaults filled in, validated."""
@@ -94,7 +105,24 @@ class BusConfig:
         if not connect and self.mode == "client":
             env = os.environ.get(ENV_CONNECT, "")
             connect = [e.strip() for e in env.split(",") if e.strip()] or [DEFAULT_ROUTER]
-        return BusConfig(self.mode, connect, list(self.listen), vehicle, self.multicast_scouting)
+        client = self.mode == "client"  # the environment's credentials are a client's
+        user = self.user or (os.environ.get(ENV_USER, "") if client else "")
+        password_file = self.password_file or (
+            os.environ.get(ENV_PASSWORD_FILE, "") if client else ""
+        )
+        if bool(user) != bool(password_file):
+            raise BusError("bus.user and bus.password_file go together (Zenoh user/password)")
+        return BusConfig(
+            self.mode,
+            connect,
+            list(self.listen),
+            vehicle,
+            self.multicast_scouting,
+            user,
+            password_file,
+            self.auth_dictionary,
+            self.acl_file,
+        )
 
 
 def zenoh_config(cfg: BusConfig) -> zenoh.Config:
@@ -115,6 +143,27 @@ def zenoh_config(cfg: BusConfig) -> zenoh.Config:
         zc.insert_json5(
             "scouting/gossip/enabled", json.dumps(cfg.mode != "peer" or bool(cfg.connect))
         )
+    auth: dict[str, str] = {}
+    if cfg.user:
+        from common.acl import read_password
+        from common.config import ConfigError
+
+        try:
+            auth = {"user": cfg.user, "password": read_password(cfg.password_file)}
+        except ConfigError as e:
+            raise BusError(str(e)) from e
+    if cfg.auth_dictionary:
+        if not Path(cfg.auth_dictionary).is_file():
+            raise BusError(f"bus.auth_dictionary {cfg.auth_dictionary}: no such file")
+        auth["dictionary_file"] = str(cfg.auth_dictionary)
+    if auth:
+        zc.insert_json5("transport/auth/usrpwd", json.dumps(auth))
+    if cfg.acl_file:
+        try:
+            acl = json.loads(Path(cfg.acl_file).read_text())
+        except (OSError, ValueError) as e:
+            raise BusError(f"bus.acl_file {cfg.acl_file}: {e}") from e
+        zc.insert_json5("access_control", json.dumps(acl))
     return zc
 
 

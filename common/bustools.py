@@ -1,7 +1,15 @@
-"""Bus inspection behind ``asv status`` and ``asv topic list|echo|hz|pub``.
+"""Bus inspection behind ``asv status`` and ``asv topic list|echo|hz|pub|call``.
 
-The pure parts (table rows, rate estimates, printable views of messages) are
-plain functions; the commands only wire them to a ``Bus``.
+The pure parts (table rows, rate estimates, printable views of messages, the checks of a
+command's key) are plain functions; the commands only wire them to a ``Bus``.
+
+A key given to a tool is checked before any session opens (:func:`check_topic`, raising
+:class:`TopicError` with the one line to print): a Zenoh key expression under
+``asv/<vehicle>/`` (no empty segment, no leading or trailing ``/``, none of ``# ? $`` or
+spaces; ``*`` / ``**`` only as whole segments, and only where a pattern makes sense), a
+registered message type for what ``echo`` decodes and ``pub`` builds, and the right verb
+for the key: the queryables (:data:`REQUEST_TYPES`) are asked with ``call``, never
+published to or echoed (nothing is published on them).
 """
 
 from __future__ import annotations
@@ -9,6 +17,7 @@ from __future__ import annotations
 import collections
 import json
 import math
+import shlex
 import sys
 import threading
 import time
@@ -17,10 +26,106 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import zenoh
 
 from common import clock, messages
 from common.bus import Bus
-from common.messages import Health, Message, MessageError
+from common.messages import (
+    ExecutorCommand,
+    Health,
+    Message,
+    MessageError,
+    ReplanRequest,
+    SimFault,
+    VehicleCommand,
+)
+
+REQUEST_TYPES: tuple[type[Message], ...] = (
+    VehicleCommand,
+    ExecutorCommand,
+    ReplanRequest,
+    SimFault,
+)
+"""The request types of the queryables (the "(queryable)" keys of the topic table):
+answered with a ``Reply`` by the service serving them, never published."""
+QUERYABLES: dict[str, type[Message]] = {c.TOPIC: c for c in REQUEST_TYPES if c.TOPIC}
+TOPIC_RULE = (
+    "a topic is '/'-separated segments under asv/<vehicle>/, e.g. nav/odom or health/*, "
+    "without # ? $ or spaces"
+)
+
+
+class TopicError(ValueError):
+    """A key a tool was given was refused; the text (one line) says which and why."""
+
+
+def _syntax_error(topic: str, wildcards: bool) -> str:
+    """Why ``topic`` is not a valid key suffix ("" when it is)."""
+    if not topic.strip():
+        return "it is empty"
+    if topic.startswith("/"):
+        return "it starts with '/' (topics are relative to asv/<vehicle>/)"
+    if topic.endswith("/"):
+        return "it ends with '/'"
+    segments = topic.split("/")
+    if "" in segments:
+        return "it has an empty segment ('//')"
+    for seg in segments:
+        bad = sorted({c for c in seg if c in "#?$" or c.isspace()})
+        if bad:
+            return f"segment {seg!r} has {' '.join(repr(c) for c in bad)}"
+        if "*" in seg and (seg not in ("*", "**") or not wildcards):
+            if not wildcards:
+                return f"segment {seg!r} is a wildcard; this command needs one exact key"
+            return f"segment {seg!r} mixes '*' with text ('*' and '**' are whole segments)"
+    if "**/**" in topic:
+        return "'**/**' is written '**'"
+    try:
+        zenoh.KeyExpr(f"asv/v/{topic}")
+    except Exception as e:  # noqa: BLE001 - zenoh.ZError: a rule Zenoh has beyond the above
+        return str(e).split(" at /", 1)[0]
+    return ""
+
+
+def _intersects(pattern: str, key: str) -> bool:
+    """True when key expressions ``pattern`` and ``key`` (both valid) share a key."""
+    return zenoh.KeyExpr(f"asv/v/{pattern}").intersects(zenoh.KeyExpr(f"asv/v/{key}"))
+
+
+def check_topic(command: str, topic: str, fields_json: str = "<JSON>") -> None:
+    """Refuse (:class:`TopicError`) a ``topic`` that ``asv topic COMMAND`` cannot use:
+    not a key expression (:data:`TOPIC_RULE`; wildcards only for ``echo`` and ``hz``),
+    a key with no registered message type (``echo``, ``pub``), a queryable published to or
+    echoed (``pub`` is pointed to ``call``), or a ``call`` of a key that is no queryable."""
+    why = _syntax_error(topic, wildcards=command in ("echo", "hz"))
+    if why:
+        raise TopicError(f"bad topic {topic!r}: {why}; {TOPIC_RULE}")
+    request = QUERYABLES.get(topic)
+    if command == "call":
+        if request is None:
+            raise TopicError(
+                f"{topic} is not a queryable (queryables: {', '.join(sorted(QUERYABLES))}); "
+                f"publish to a topic with: asv topic pub {topic} {shlex.quote(fields_json)}"
+            )
+        return
+    if request is not None and command == "pub":
+        raise TopicError(
+            f"{topic} is a queryable ({request.__name__} requests, answered with a Reply), "
+            f"not a topic: nothing subscribes to it; send the request with: "
+            f"asv topic call {topic} {shlex.quote(fields_json)}"
+        )
+    if request is not None and command == "echo":
+        raise TopicError(
+            f"{topic} is a queryable ({request.__name__} requests, answered with a Reply): "
+            "nothing is published on it to echo"
+        )
+    typed = sorted(k for k in messages.TOPIC_TYPES if k not in QUERYABLES)
+    if command in ("echo", "pub") and not any(_intersects(k, topic) for k in typed):
+        raise TopicError(
+            f"no message type is registered for {topic!r}, so {command} cannot "
+            f"{'decode' if command == 'echo' else 'build'} its messages; typed topics: "
+            f"{', '.join(typed)} (asv topic hz counts the samples of any key)"
+        )
 
 
 # -- pure helpers --------------------------------------------------------------
@@ -106,8 +211,9 @@ def health_rows(
 
 
 def parse_pub_fields(topic: str, text: str) -> Message:
-    """Build the topic's message from JSON fields named as in Python (``stamp`` defaults to
-    now; arrays as nested lists); raises ``MessageError`` naming the bad field."""
+    """Build the topic's message (or a queryable's request) from JSON fields named as in
+    Python (``stamp`` defaults to now; arrays as nested lists); raises ``MessageError``
+    naming the bad field."""
     mtype = messages.type_for_topic(topic)
     if mtype is None:
         raise MessageError("<topic>", f"no message type registered for {topic!r}", message_type="?")
@@ -309,3 +415,13 @@ def topic_pub(
         if r is not None and i + 1 < count:
             r.sleep()
     return 0
+
+
+def topic_call(bus: Bus, topic: str, fields_json: str, timeout: float = 5.0) -> int:
+    """Send the request built from JSON fields to the queryable ``topic``; print its
+    ``Reply`` as a JSON line. 0 when the reply is ok, 1 when refused or unanswered."""
+    reply = bus.query(topic, parse_pub_fields(topic, fields_json), timeout=timeout)
+    print(json.dumps({"topic": topic, **printable(reply)}, default=str), flush=True)
+    if not reply.ok:
+        print(f"asv topic call: {topic}: {reply.error}", file=sys.stderr)
+    return 0 if reply.ok else 1

@@ -5,24 +5,51 @@ what each package offers; ``common/`` imports nothing above it.
     asv up --stack FILE [--host H] [--time-scale N] supervised stack with restart/backoff
     asv status [--once S]                           live table of health/*
     asv topic list|echo|hz|pub ...                  inspect the bus
+    asv topic call KEY JSON                         ask a queryable, print its Reply
     asv topic graph [-o graph.png]                  who publishes and subscribes what
     asv systemd install --stack FILE [--host H]     the stack as systemd units (common.systemd)
 
 Bus flags (``--vehicle``, ``--connect``, ``--wait``: ``common.bus.add_bus_args``)
 default to ``$ASV_VEHICLE`` and ``$ASV_ZENOH_CONNECT`` or the local router
 ``tcp/127.0.0.1:7447``.
+
+Bad input is refused before a file is read or a session opened, with one line on stderr
+and exit code 2: every numeric flag against its bounds (:data:`FLAG_BOUNDS`,
+:func:`check_flags` on ``common.config.check_number``), every key a tool is given
+(``common.bustools.check_topic``), the fields of a message to publish or send.
 """
 
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 from common.bus import BusError, add_bus_args, client_from_args
+from common.config import ConfigError, check_number
+
+Bounds = dict[str, Any]
+"""Keyword arguments of ``common.config.check_number`` (gt, ge, le, integer)."""
+FLAG_BOUNDS: dict[str, Bounds] = {
+    "--wait": {"ge": 0},
+    "--once": {"gt": 0},
+    "--duration": {"gt": 0},
+    "--timeout": {"gt": 0},
+    "--window": {"gt": 0},
+    "--rate": {"ge": 0},
+    "--match-wait": {"ge": 0},
+    "--count": {"ge": 0, "integer": True},
+    "--time-scale": {"gt": 0},
+}
+"""The bounds of the numeric flags of ``up``, ``status`` and ``topic *`` (by flag name)."""
+FLAG_BOUNDS_OF: dict[str, dict[str, Bounds]] = {
+    "pub": {"--count": {"ge": 1, "integer": True}},
+    "up": {"--duration": {"ge": 0}},
+}
+"""Where one command's flag differs from :data:`FLAG_BOUNDS` (``topic pub --count 0``
+publishes nothing; ``up --duration 0`` stops the stack at once)."""
 
 STACKS = Path(__file__).with_name("stacks")
 COMMANDS = {
@@ -31,6 +58,16 @@ COMMANDS = {
     "topic": "inspect the bus: list, echo, hz, pub, graph",
     "systemd": "the stack as systemd units: install",
 }
+
+
+def check_flags(args: argparse.Namespace, bounds: dict[str, Bounds]) -> None:
+    """Refuse (``ConfigError``, e.g. ``--once must be a finite number > 0, got -1.0``) the
+    first flag of ``bounds`` (``--name`` → ``check_number`` bounds) that ``args`` holds
+    (not None) out of its bounds."""
+    for flag, b in bounds.items():
+        value = getattr(args, flag.lstrip("-").replace("-", "_"), None)
+        if value is not None:
+            check_number(flag, value, **b)
 
 
 def parse_or_usage(
@@ -98,7 +135,11 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         metavar="S",
         help="wait up to S seconds for a subscriber of the topic before the first message",
     )
-    for p in (tl, te, th, tpub):
+    tcall = tsub.add_parser("call", help="send a request to a queryable, print its reply")
+    tcall.add_argument("topic", help="a queryable: vehicle/command, executor/command, ...")
+    tcall.add_argument("fields", help='JSON object, e.g. \'{"op": "arm"}\'')
+    tcall.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for a reply")
+    for p in (tl, te, th, tpub, tcall):
         add_bus_args(p)
     tg = tsub.add_parser(
         "graph", help="who publishes and subscribes what (the services' declared ports)"
@@ -127,8 +168,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     si.add_argument("--user", default="", help="run the services as this user (default root)")
 
 
-def cmd_up(args: argparse.Namespace) -> int:
-    from common.config import ConfigError
+def cmd_up(args: argparse.Namespace, nodes: Callable[[], list[Any]] | None = None) -> int:
+    """``asv up``; ``nodes()`` gives the node classes, whose declared ports become the
+    router's access control on a stack with ``auth = true`` (``common.acl``)."""
     from common.supervisor import StackRunningError, Supervisor, load_stack
 
     if args.sim and args.stack:
@@ -136,24 +178,18 @@ def cmd_up(args: argparse.Namespace) -> int:
         return 2
     path = stack_path(STACKS / "sim.toml" if args.sim else args.stack or STACKS / "local.toml")
     try:
+        check_flags(args, {**FLAG_BOUNDS, **FLAG_BOUNDS_OF["up"]})
         stack = load_stack(path)
     except ConfigError as e:
         print(f"asv up: {e}", file=sys.stderr)
         return 2
     if args.time_scale is not None:
-        if not (math.isfinite(args.time_scale) and args.time_scale > 0):
-            print(f"asv up: --time-scale must be a finite number > 0, got {args.time_scale}",
-                  file=sys.stderr)  # fmt: skip
-            return 2
         stack.stack.time_scale = args.time_scale
-    if args.duration is not None and not (math.isfinite(args.duration) and args.duration >= 0):
-        print(f"asv up: --duration must be a finite number >= 0, got {args.duration}",
-              file=sys.stderr)  # fmt: skip
-        return 2
-    sup = Supervisor(stack, host=args.host)
+    ports = {c.name: c.ports() for c in nodes()} if stack.stack.auth and nodes else None
+    sup = Supervisor(stack, host=args.host, ports=ports)
     try:
         return sup.run(duration=args.duration)
-    except StackRunningError as e:
+    except (StackRunningError, ConfigError, BusError) as e:
         print(f"asv up: {e}", file=sys.stderr)
         return 1
 
@@ -176,11 +212,11 @@ def default_asv() -> Path:
     return Path(found).absolute() if found else beside.absolute()
 
 
-def cmd_systemd(args: argparse.Namespace) -> int:
-    """``asv systemd install``: write the units, say what was written and what to run."""
+def cmd_systemd(args: argparse.Namespace, nodes: Callable[[], list[Any]] | None = None) -> int:
+    """``asv systemd install``: write the units, say what was written and what to run (on
+    a stack with ``auth = true`` also its credentials and access control, as ``asv up``)."""
     from common import systemd
-    from common.config import ConfigError
-    from common.supervisor import load_stack
+    from common.supervisor import load_stack, prepare_auth
 
     path = stack_path(args.stack)
     asv = (args.asv or default_asv()).absolute()
@@ -189,6 +225,13 @@ def cmd_systemd(args: argparse.Namespace) -> int:
         stack = load_stack(path)
         if not asv.is_file():
             raise systemd.SystemdError(f"the asv executable {asv} does not exist (--asv)")
+        if stack.stack.auth and nodes is not None:
+            try:
+                prepare_auth(stack, {c.name: c.ports() for c in nodes()})
+            except ConfigError as e:  # a host without the router: the units need a copy
+                if stack.stack.start_router:
+                    raise
+                print(f"asv systemd install: warning: {e}", file=sys.stderr)
         units = systemd.render(stack, path.resolve(), asv, host=args.host, user=args.user)
         written, stale = systemd.install(units, dest)
     except (ConfigError, systemd.SystemdError) as e:
@@ -219,17 +262,38 @@ def cmd_graph(args: argparse.Namespace, nodes: Callable[[], list[Any]]) -> int:
     return 0
 
 
+def check_tool_args(args: argparse.Namespace) -> None:
+    """Refuse bad input to a bus tool (``status``, ``topic list|echo|hz|pub|call``) before
+    its session opens: ``ConfigError`` for a flag out of bounds, ``bustools.TopicError``
+    for a key the command cannot use, ``MessageError`` for the fields of ``pub``/``call``."""
+    from common import bustools
+
+    command = getattr(args, "topic_cmd", None) or args.cmd
+    check_flags(args, {**FLAG_BOUNDS, **FLAG_BOUNDS_OF.get(command, {})})
+    if getattr(args, "topic", None) is not None:
+        bustools.check_topic(command, args.topic, getattr(args, "fields", "<JSON>"))
+    if command in ("pub", "call"):
+        bustools.parse_pub_fields(args.topic, args.fields)
+
+
 def run_command(args: argparse.Namespace, nodes: Callable[[], list[Any]] = list) -> int:
     """Run a parsed ``up``, ``status``, ``topic`` or ``systemd`` command; the exit code.
     ``nodes()`` gives the node classes for ``topic graph`` (the ``asv`` module knows them)."""
     from common import bustools
+    from common.messages import MessageError
 
     if args.cmd == "up":
-        return cmd_up(args)
+        return cmd_up(args, nodes)
     if args.cmd == "systemd":
-        return cmd_systemd(args)
+        return cmd_systemd(args, nodes)
     if args.cmd == "topic" and args.topic_cmd == "graph":
         return cmd_graph(args, nodes)
+    name = f"topic {args.topic_cmd}" if args.cmd == "topic" else args.cmd
+    try:
+        check_tool_args(args)
+    except (ConfigError, bustools.TopicError, MessageError) as e:
+        print(f"asv {name}: {e}", file=sys.stderr)
+        return 2
     try:
         bus = client_from_args(args)
     except BusError as e:
@@ -244,14 +308,10 @@ def run_command(args: argparse.Namespace, nodes: Callable[[], list[Any]] = list)
             return bustools.topic_echo(bus, args.topic, args.count, args.timeout)
         if args.topic_cmd == "hz":
             return bustools.topic_hz(bus, args.topic, args.window, args.duration)
-        from common.messages import MessageError
-
-        try:
-            return bustools.topic_pub(
-                bus, args.topic, args.fields, args.rate, args.count, args.match_wait
-            )
-        except MessageError as e:
-            print(f"asv topic pub: {e}", file=sys.stderr)
-            return 2
+        if args.topic_cmd == "call":
+            return bustools.topic_call(bus, args.topic, args.fields, args.timeout)
+        return bustools.topic_pub(
+            bus, args.topic, args.fields, args.rate, args.count, args.match_wait
+        )
     finally:
         bus.close()

@@ -4,7 +4,9 @@ Each service declares one config dataclass (nested dataclasses for sections).
 ``load(cls, path, overrides)`` builds it from the defaults, then the TOML file,
 then explicit overrides (e.g. command-line flags). Unknown keys and wrongly
 typed values are refused with ``ConfigError`` naming the key and the file, so
-a typo in a field config never silently falls back to a default.
+a typo in a field config never silently falls back to a default; so is a rate (a key
+named ``*_hz``) that is not a finite number > 0. :func:`check_number` is the one check of
+a numeric value against its bounds, for config keys and command-line flags alike.
 """
 
 from __future__ import annotations
@@ -24,12 +26,41 @@ class ConfigError(ValueError):
     """A configuration file or value was refused; the text says which key and why."""
 
 
+RATE_SUFFIX = "_hz"
+"""A config field named ``*_hz`` is a rate: whatever its section, a value given for it
+must be a finite number > 0 (:func:`from_dict` checks it before the dataclass is built)."""
+
+
 def require_positive(obj: object, names: typing.Iterable[str], prefix: str = "") -> None:
     """Raise :class:`ConfigError` naming the first attribute of ``obj`` in ``names`` not > 0."""
     for k in names:
         v = getattr(obj, k)
         if not v > 0:
             raise ConfigError(f"{prefix}{k} must be > 0, got {v}")
+
+
+def check_number(
+    name: str,
+    value: Any,
+    *,
+    gt: float | None = None,
+    ge: float | None = None,
+    le: float | None = None,
+    integer: bool = False,
+) -> None:
+    """Refuse (:class:`ConfigError` naming ``name``, what is allowed and the value) a
+    ``value`` that is not a finite number (an integer when ``integer``), or not ``> gt``,
+    ``>= ge`` and ``<= le``: the one check of a numeric config key or command-line flag,
+    e.g. ``--duration must be a finite number > 0, got -1.0``."""
+    bounds = [f"{op} {b:g}" for op, b in ((">", gt), (">=", ge), ("<=", le)) if b is not None]
+    what = ("an integer" if integer else "a finite number") + (
+        " " + " and ".join(bounds) if bounds else ""
+    )
+    is_number = isinstance(value, int if integer else int | float) and not isinstance(value, bool)
+    ok = is_number and math.isfinite(value)
+    ok = ok and (gt is None or value > gt) and (ge is None or value >= ge)
+    if not (ok and (le is None or value <= le)):
+        raise ConfigError(f"{name} must be {what}, got {value!r}")
 
 
 def _merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
@@ -147,7 +178,10 @@ def from_dict(cls: type[C], data: dict[str, Any], path: str = "") -> C:
     kwargs: dict[str, Any] = {}
     for name, value in data.items():
         value = _with_field_defaults(fields[name], value)
-        kwargs[name] = _coerce(f"{path}.{name}" if path else name, hints[name], value)
+        key = f"{path}.{name}" if path else name
+        kwargs[name] = _coerce(key, hints[name], value)
+        if name.endswith(RATE_SUFFIX) and isinstance(kwargs[name], int | float):
+            check_number(key, kwargs[name], gt=0)
     try:
         obj = cls(**kwargs)
     except (TypeError, ValueError) as e:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import sys
 from argparse import Namespace
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from common.bus import DEFAULT_ROUTER, BusConfig
@@ -52,9 +53,24 @@ def main(argv: list[str] | None = None) -> int:
         help=f"endpoint to listen on (repeatable; default {DEFAULT_ROUTER})",
     )
 
+    ap.add_argument(
+        "--auth-dictionary",
+        default=None,
+        metavar="FILE",
+        help="user:password lines: only these clients may connect (common.acl)",
+    )
+    ap.add_argument(
+        "--acl", default=None, metavar="FILE", help="Zenoh access_control JSON (common.acl)"
+    )
+
     def overrides(args: Namespace) -> dict[str, Any]:
         # Only what was asked for: the listen default (RouterConfig.bus) stays otherwise.
-        return {"bus": {"listen": args.listen}} if args.listen else {}
+        bus: dict[str, Any] = {"listen": args.listen} if args.listen else {}
+        if args.auth_dictionary:
+            bus["auth_dictionary"] = str(Path(args.auth_dictionary).resolve())
+        if args.acl:
+            bus["acl_file"] = str(Path(args.acl).resolve())
+        return {"bus": bus} if bus else {}
 
     return run_service(RouterNode, argv, ap, overrides)
 

@@ -61,6 +61,7 @@ Status = Literal["ok", "degraded", "failed"]
 Ports = dict[str, type[Message]]
 S = TypeVar("S", bound="Service")
 LOG_FORMAT = "%(asctime)s.%(msecs)03d %(levelname)-7s %(name)s: %(message)s"
+LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
 
 
 @dataclass
@@ -346,22 +347,32 @@ class Service:
         self.stop()
 
 
+def log_level(text: str) -> str:
+    """The logging level named ``text`` (any case), upper-cased; ``ConfigError`` naming the
+    allowed ones otherwise (``--log-level`` and a config's ``log_level`` alike)."""
+    level = text.upper()
+    if level not in LOG_LEVELS:
+        raise ConfigError(
+            f"log_level (--log-level) must be one of {', '.join(LOG_LEVELS)}, got {text!r}"
+        )
+    return level
+
+
 def setup_logging(name: str, level: str = "INFO") -> None:
     """Log lines with time, level, service name; clock time appended when scaled."""
+    level = log_level(level)
     fmt = LOG_FORMAT
     if clock.scale() != 1.0:
         fmt = fmt.replace("%(name)s", f"%(name)s[x{clock.scale():g}]")
-    logging.basicConfig(
-        level=level.upper(), format=fmt, datefmt="%H:%M:%S", stream=sys.stderr, force=True
-    )
-    logging.getLogger("asv").info("%s: logging at %s", name, level.upper())
+    logging.basicConfig(level=level, format=fmt, datefmt="%H:%M:%S", stream=sys.stderr, force=True)
+    logging.getLogger("asv").info("%s: logging at %s", name, level)
 
 
 def service_argparser(name: str, description: str | None = None) -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog=f"asv run {name}", description=description)
     ap.add_argument("--config", type=Path, default=None, help="TOML file overriding defaults")
     add_bus_args(ap, wait=False)  # a service waits for its router as long as it takes
-    ap.add_argument("--log-level", default=None, help="DEBUG, INFO, WARNING, ...")
+    ap.add_argument("--log-level", default=None, help=f"one of {', '.join(LOG_LEVELS)}")
     return ap
 
 
@@ -375,8 +386,9 @@ def run_service(
 
     ``argparser`` may add service flags; ``overrides(args)`` turns them into a
     config override dict (applied over the TOML file). Returns a process exit
-    code: 0 after a clean stop, 2 on a refused config or clock environment
-    (with the reason on stderr), 1 when the bus cannot open.
+    code: 0 after a clean stop, 2 on a refused config (any ``*_hz`` rate not > 0:
+    ``common.config``; an unknown log level) or clock environment (with the reason on
+    stderr, before the bus is opened), 1 when the bus cannot open.
     """
     ap = argparser or service_argparser(
         cls.name, (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else None
@@ -395,6 +407,7 @@ def run_service(
     try:
         clock.configure()
         cfg = load(cls.Config, args.config, ov)
+        log_level(cfg.log_level)
     except (clock.ClockError, ConfigError) as e:
         print(f"asv run {cls.name}: {e}", file=sys.stderr)
         return 2

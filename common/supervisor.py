@@ -61,6 +61,7 @@ from __future__ import annotations
 
 import ctypes
 import fcntl
+import json
 import logging
 import math
 import os
@@ -70,14 +71,15 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Literal
+from typing import IO, Any, Literal
 
 from common import clock
 from common.bus import DEFAULT_ROUTER, DEFAULT_VEHICLE, ENV_CONNECT, ENV_VEHICLE
 from common.config import ConfigError, from_dict, read_toml
+from common.fileio import atomic_write_text
 from common.vehicle import DEFAULT_DESCRIPTION, ENV_DESCRIPTION
 
 log = logging.getLogger("asv.supervisor")
@@ -122,6 +124,14 @@ class StackSection:
     stable_s: float = 10.0
     stop_timeout_s: float = 5.0
     router_wait_s: float = 10.0
+    auth: bool = False
+    """Zenoh user/password authentication and access control on the router
+    (``common.acl``): every process its own user, allowed only its declared ports."""
+    credentials: str = ""
+    """With ``auth``: the folder (relative to the stack file, or absolute) of the password
+    files, the router's dictionary and ``acl.json``; "" = ``$XDG_STATE_HOME/asv-nav/
+    credentials/<vehicle>``. Made (0700/0600) by the ``asv up`` that starts the router; a
+    host without the router (the Jetson) needs a copy of it."""
     max_quick_failures: int = 5
     """Crashes in a row, each within ``stable_s`` of the start, before a child is given up."""
     watchdog_s: float = 15.0
@@ -220,6 +230,48 @@ def stack_env(stack: Stack, epoch: float | None) -> dict[str, str]:
     return env
 
 
+ACL_FILE = "acl.json"
+
+
+def credentials_dir(stack: Stack) -> Path:
+    """The stack's credentials folder (absolute)."""
+    from common.fileio import state_dir
+
+    if not stack.stack.credentials:
+        return state_dir("credentials") / stack.stack.vehicle
+    return (stack.base / stack.stack.credentials).resolve()
+
+
+def user_of(spec: ProcessSpec) -> str:
+    """The bus user of a process: its service name (``run``), else its process name."""
+    return spec.run or spec.name
+
+
+def prepare_auth(stack: Stack, ports: Mapping[str, Mapping[str, Any]]) -> Path:
+    """On the router's host: credentials for every process of ``stack`` and every service
+    ``ports`` names (service name → its declared ports, as ``Service.ports()`` gives them),
+    the router and the operator, and the router's ``acl.json``; elsewhere: check that this
+    host's password files are there (ConfigError naming them). Returns the folder."""
+    from common.acl import OPERATOR, access_control, ensure_credentials, password_path
+
+    folder = credentials_dir(stack)
+    mine = {user_of(p) for p in stack.process} | {OPERATOR}
+    if not stack.stack.start_router:  # the router's host owns the credentials
+        missing = sorted(u for u in mine if not password_path(folder, u).is_file())
+        if missing:
+            raise ConfigError(
+                f"stack.auth: no password files for {missing} in {folder}: copy the "
+                "credentials folder from the host that runs the router"
+            )
+        return folder
+    # Every service the ports name (the other hosts' too: perception on the Jetson).
+    users = mine | set(ports) | {"router"}
+    ensure_credentials(folder, users)
+    rules = access_control(stack.stack.vehicle, {u: ports.get(u, {}) for u in users - {OPERATOR}})
+    atomic_write_text(folder / ACL_FILE, json.dumps(rules, indent=1) + "\n", mode=0o600)
+    return folder
+
+
 def router_listen(stack: Stack) -> list[str]:
     """The started router's listen endpoints: ``stack.listen``, else ``[stack.router]``."""
     return list(stack.stack.listen) or [stack.stack.router]
@@ -240,10 +292,24 @@ def launches(
     s = stack.stack
     env = stack_env(stack, epoch)
     out: list[Launch] = []
+    creds = credentials_dir(stack) if s.auth else None
+
+    def auth_env(user: str) -> dict[str, str]:
+        if creds is None:
+            return {}
+        from common.acl import password_path
+        from common.bus import ENV_PASSWORD_FILE, ENV_USER
+
+        return {ENV_USER: user, ENV_PASSWORD_FILE: str(password_path(creds, user))}
+
     if s.start_router:
         argv = [*prefix, "run", "router", "--vehicle", s.vehicle]
         for ep in router_listen(stack):
             argv += ["--listen", ep]
+        if creds is not None:
+            from common.acl import DICTIONARY
+
+            argv += ["--auth-dictionary", str(creds / DICTIONARY), "--acl", str(creds / ACL_FILE)]
         out.append(Launch(ProcessSpec(name="router", run="router"), argv, dict(env)))
     for p in stack.process:
         if host and p.host and p.host != host:
@@ -255,7 +321,7 @@ def launches(
         if p.config:
             argv += ["--config", str(stack.base / p.config)]
         argv += p.args
-        out.append(Launch(p, argv, {**env, **p.env}))
+        out.append(Launch(p, argv, {**env, **auth_env(user_of(p)), **p.env}))
     return out
 
 
@@ -362,6 +428,22 @@ def _relay(name: str, stream: IO[bytes] | None) -> None:
         out.flush()
 
 
+def client_config(stack: Stack, user: str = ""):  # noqa: ANN201 - common.bus.BusConfig
+    """A client BusConfig on ``stack``'s router; on an authenticated stack as ``user``
+    (default the read-only operator) with that user's password file."""
+    from common.acl import OPERATOR, password_path
+    from common.bus import BusConfig
+
+    s = stack.stack
+    if not s.auth:
+        return BusConfig(mode="client", connect=[s.router], vehicle=s.vehicle)
+    who = user or OPERATOR
+    pw = str(password_path(credentials_dir(stack), who))
+    return BusConfig(
+        mode="client", connect=[s.router], vehicle=s.vehicle, user=who, password_file=pw
+    )
+
+
 class StackRunningError(RuntimeError):
     """The stack (its vehicle id, or its router's address) is already running."""
 
@@ -405,8 +487,15 @@ def router_taken(endpoint: str) -> bool:
 class Supervisor:
     """Starts a stack's children, restarts them with backoff, stops them all."""
 
-    def __init__(self, stack: Stack, host: str = "", epoch: float | None = None) -> None:
+    def __init__(
+        self,
+        stack: Stack,
+        host: str = "",
+        epoch: float | None = None,
+        ports: Mapping[str, Mapping[str, Any]] | None = None,
+    ) -> None:
         self.stack = stack
+        self.ports = ports
         env_epoch = os.environ.get(clock.ENV_EPOCH)
         self.epoch = epoch if epoch is not None else float(env_epoch or time.time())
         inherited = {k: v for k, v in os.environ.items() if k not in _NOT_INHERITED}
@@ -443,7 +532,12 @@ class Supervisor:
         """Refuse a stack already running (StackRunningError), then start every child;
         after the router, wait until it listens (bounded); then the health watchdog."""
         s = self.stack.stack
+        if s.auth and self.ports is None:
+            raise ConfigError("stack.auth needs the services' declared ports (asv up has them)")
         self._lock_fd = stack_lock(s.vehicle)
+        if s.auth:
+            assert self.ports is not None
+            prepare_auth(self.stack, self.ports)
         if s.start_router and any(c.spec.name == "router" for c in self.children):
             taken = [ep for ep in router_listen(self.stack) if router_taken(ep)]
             if taken:
@@ -474,10 +568,9 @@ class Supervisor:
     def _watch_health(self) -> None:
         """Subscribe to ``health/*`` on the stack's router: each arrival marks its service
         heard (wall time) for the watchdog."""
-        from common.bus import Bus, BusConfig
+        from common.bus import Bus
         from common.messages import Health
 
-        s = self.stack.stack
         # health/<service>: a `run = NAME` child's NAME, a `cmd` child's process name
         by_run = {c.spec.run or c.spec.name: c for c in self.children if c.spec.name != "router"}
 
@@ -486,7 +579,7 @@ class Supervisor:
             if c is not None and c.pid is not None and m.counters.get("pid") == c.pid:
                 c.heard = time.monotonic()  # this process's own beat, not its predecessor's
 
-        self._bus = Bus(BusConfig(mode="client", connect=[s.router], vehicle=s.vehicle))
+        self._bus = Bus(client_config(self.stack))
         self._bus.subscribe("health/*", heard, msg_type=Health)
 
     def _release(self) -> None:
@@ -631,10 +724,17 @@ class RunningStack:
     This process's clock is set to the children's (same scale and epoch) meanwhile, and
     on exit (also after an exception) every child's process group is stopped."""
 
-    def __init__(self, stack: Stack, epoch: float | None = None, host: str = "") -> None:
+    def __init__(
+        self,
+        stack: Stack,
+        epoch: float | None = None,
+        host: str = "",
+        ports: Mapping[str, Mapping[str, Any]] | None = None,
+    ) -> None:
         self.stack = stack
         self.epoch = time.time() if epoch is None else epoch
         self.host = host
+        self.ports = ports
         self.sup: Supervisor | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -650,7 +750,7 @@ class RunningStack:
         return self.stack.stack.vehicle
 
     def __enter__(self) -> RunningStack:
-        self.sup = Supervisor(self.stack, host=self.host, epoch=self.epoch)
+        self.sup = Supervisor(self.stack, host=self.host, epoch=self.epoch, ports=self.ports)
         self._saved_clock = clock.current()
         clock.configure(clock.ClockConfig(scale=self.stack.stack.time_scale, epoch=self.epoch))
         try:
@@ -667,12 +767,13 @@ class RunningStack:
             assert self.sup is not None
             self.sup.poll()
 
-    def client(self, timeout: float = 30.0):  # noqa: ANN201 - common.bus.Bus
+    def client(self, timeout: float = 30.0, user: str = ""):  # noqa: ANN201 - common.bus.Bus
         """A client Bus on the stack's router, connected within ``timeout`` wall seconds
-        (``BusError`` naming the router otherwise); closed with the stack."""
-        from common.bus import Bus, BusConfig
+        (``BusError`` naming the router otherwise); closed with the stack. On an
+        authenticated stack it is ``user``'s (default the read-only operator)."""
+        from common.bus import Bus
 
-        bus = Bus(BusConfig(mode="client", connect=[self.router], vehicle=self.vehicle))
+        bus = Bus(client_config(self.stack, user))
         self._buses.append(bus)
         bus.require_connected(timeout)
         return bus

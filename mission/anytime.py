@@ -24,6 +24,7 @@ from mission.baselines import OptimisticTSPStrategy, optimistic_paths
 from mission.evaluate import Strategy
 from mission.graph import MissionGraph
 from mission.pcctp import Solution, SolverError
+from mission.policy import expected_value
 
 
 @dataclass
@@ -111,29 +112,9 @@ def baseline_completer(
 
 
 def policy_expected_cost(graph: MissionGraph, nodes: list[dict[str, Any]], root: int) -> float:
-    """Exact expected cost of a policy DAG by recursion (independent edges), metres."""
-    by_id = {n["id"]: n for n in nodes}
-    memo: dict[int, float] = {}
-
-    def value(nid: int) -> float:
-        if nid in memo:
-            return memo[nid]
-        n = by_id[nid]
-        if n["kind"] == "or":
-            v = n["action"]["cost"] + (0.0 if n["next"] is None else value(n["next"]))
-        else:
-            e = graph.stochastic_edges[n["edge_id"]]
-            q = n["p_traversable"]
-            v = q * (e.length + value(n["traversable"])) + (1.0 - q) * (
-                e.blocked_cost + value(n["blocked"])
-            )
-        memo[nid] = v
-        return v
-
-    order = sorted(by_id)  # evaluate bottom-up-ish to keep the recursion shallow
-    for nid in reversed(order):
-        value(nid)
-    return value(root)
+    """Exact expected cost of a policy DAG (the AND probabilities), metres: what
+    ``mission.policy`` checks a file's ``expected_cost`` against."""
+    return expected_value(graph, {n["id"]: n for n in nodes}, root)
 
 
 def anytime_policy(

@@ -9,7 +9,9 @@
     asv mission build prob.tif --targets T.geojson --start LAT,LON -o lake.graph.json
 
 ``solve`` writes a policy file (the expected cost and the action DAG); a
-malformed graph is refused with the reason and nothing is written. ``bench``
+malformed graph, an output path that cannot be written or a time limit that is not a
+number of seconds > 0 (``inf``: none) is refused with the reason (one line, exit 2)
+and nothing is written; so is a ``bench`` or ``eval`` file without instances. ``bench``
 solves each instance of a JSON-lines file in this process, one after the
 other with nothing cached across instances, and reports per instance
 ``name``, ``status``, ``expected_cost``, ``seconds`` (from the parsed
@@ -21,14 +23,17 @@ lines are carried along for comparison but never read by the solver.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import statistics
 import sys
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
 from common.fileio import atomic_write_json
 from mission.graph import GraphError, MissionGraph, load_instances
+from mission.inputs import InputError, check_count, check_output_file, check_seconds
 from mission.pcctp import SolverConfig, SolverError, solve
 from mission.policy import policy_document
 
@@ -40,25 +45,41 @@ SUBTOOLS = {
 }
 
 
+def refused(cmd: str, error: Exception) -> int:
+    """Print ``asv mission CMD: refused: ERROR`` (one line) to stderr; the exit code 2."""
+    print(f"asv mission {cmd}: refused: {error}", file=sys.stderr)
+    return 2
+
+
+def no_instances(path: Path) -> InputError:
+    """The refusal of a benchmark file without a single instance."""
+    return InputError(f"no instances in {path}")
+
+
 def cmd_solve(args: argparse.Namespace) -> int:
     from mission.anytime import anytime_policy
 
+    out = args.output or Path(
+        str(args.graph).removesuffix(".json").removesuffix(".graph") + ".policy.json"
+    )
     try:
+        args.time_limit = check_seconds(args.time_limit, "--time-limit")
+        check_output_file(out, "-o" if args.output else "policy file")
         graph = MissionGraph.load(args.graph)
-    except GraphError as e:
-        print(f"asv mission solve: refused: {e}", file=sys.stderr)
-        return 2
+    except (InputError, GraphError) as e:
+        return refused("solve", e)
     try:
         sol = solve(graph, config=SolverConfig(time_limit_s=args.time_limit))
         ap = anytime_policy(graph, sol)
     except SolverError as e:
         print(f"asv mission solve: {e}", file=sys.stderr)
         return 2
-    out = args.output or Path(
-        str(args.graph).removesuffix(".json").removesuffix(".graph") + ".policy.json"
-    )
     doc = policy_document(graph, sol, ap.policy)
-    atomic_write_json(out, doc)
+    try:
+        atomic_write_json(out, doc)
+    except OSError as e:  # the write itself failed (disk full, a race on the target)
+        print(f"asv mission solve: cannot write {out}: {e}", file=sys.stderr)
+        return 2
     if sol.status == "ok":
         print(
             f"expected cost {ap.upper_bound:.3f} m (exact), {len(doc['nodes'])} policy nodes, "
@@ -115,11 +136,14 @@ def summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def run_bench(
-    path: Path, time_limit: float | None, limit: int | None = None, emit: Any = None
+    instances: Iterable[MissionGraph],
+    time_limit: float | None,
+    limit: int | None = None,
+    emit: Any = None,
 ) -> list[dict[str, Any]]:
-    """Solve every instance of ``path``; ``emit(row, extra)`` is called after each."""
+    """Solve every instance (the first ``limit``); ``emit(row, extra)`` is called after each."""
     rows = []
-    for i, graph in enumerate(load_instances(path)):
+    for i, graph in enumerate(instances):
         if limit is not None and i >= limit:
             break
         row = bench_instance(graph, time_limit)
@@ -132,6 +156,15 @@ def run_bench(
 def cmd_bench(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    try:  # the options and the first line are checked before the progress bar shows
+        args.time_limit = check_seconds(args.time_limit, "--time-limit")
+        check_count(args.limit, "--limit", minimum=1)
+        instances = load_instances(args.instances)
+        first = next(instances, None)
+        if first is None:
+            raise no_instances(args.instances)
+    except (InputError, GraphError) as e:
+        return refused("bench", e)
     bar = tqdm(desc="pcctp", unit="inst", file=sys.stderr, disable=args.quiet)
 
     def emit(row: dict[str, Any], extra: dict[str, Any]) -> None:
@@ -148,11 +181,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
             )
 
     try:
-        rows = run_bench(args.instances, args.time_limit, args.limit, emit)
+        rows = run_bench(itertools.chain([first], instances), args.time_limit, args.limit, emit)
     except GraphError as e:
         bar.close()
-        print(f"asv mission bench: refused: {e}", file=sys.stderr)
-        return 2
+        return refused("bench", e)
     bar.close()
     summ = summary(rows)
     print(
@@ -206,14 +238,19 @@ def evaluate_methods(
 def cmd_eval(args: argparse.Namespace) -> int:
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     try:
+        args.time_limit = check_seconds(args.time_limit, "--time-limit")
         if str(args.graph).endswith(".jsonl"):
             per: dict[str, list[dict[str, float]]] = {m: [] for m in methods}
+            n = 0
             for graph in load_instances(args.graph):
+                n += 1
                 res = evaluate_methods(graph, methods, args.time_limit)
                 print(json.dumps({"name": graph.name, **res}), flush=True)
                 for m in methods:
                     if "error" not in res[m]:
                         per[m].append(res[m])
+            if n == 0:
+                raise no_instances(args.graph)
             agg = {
                 m: {
                     k: {

@@ -19,7 +19,6 @@ item: ``"stochastic_edges[3]: p_block 1.2 outside [0, 1]"``.
 from __future__ import annotations
 
 import copy
-import json
 import math
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import MISSING, dataclass, field, fields
@@ -30,6 +29,7 @@ import networkx as nx
 import numpy as np
 
 from common.fileio import atomic_write_json
+from mission.inputs import InputError, parse_json, read_json
 
 EDGE_KINDS = ("pinch", "windy")
 """Allowed values of :attr:`StochasticEdge.kind`: a short pinch point or a long windy crossing."""
@@ -376,17 +376,13 @@ _OPTIONAL_KEYS = ("name", "xy", "origin", "crs", "nodes", "raster", "scenarios")
 _KNOWN_KEYS = frozenset(_REQUIRED_KEYS + _OPTIONAL_KEYS)
 
 
-def _reject_constant(name: str) -> NoReturn:
-    """``json.loads`` hook: Python would accept NaN / Infinity, JSON has no such numbers."""
-    _fail(f"{name} is not valid JSON")
-
-
 def _parse_json(text: str) -> Any:
-    """JSON text to a Python value; GraphError with the position of a syntax error."""
+    """JSON text to a Python value (:func:`mission.inputs.parse_json`: syntax errors with
+    their position, NaN / Infinity and too deep nesting refused) or GraphError."""
     try:
-        return json.loads(text, parse_constant=_reject_constant)
-    except json.JSONDecodeError as exc:
-        _fail(f"not valid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})")
+        return parse_json(text)
+    except InputError as exc:
+        _fail(str(exc))
 
 
 def _equal(a: Any, b: Any) -> bool:
@@ -618,18 +614,13 @@ class MissionGraph:
         Raises:
             GraphError: ``"<path>: <reason>"`` for a missing or unreadable file,
                 a directory, non-UTF-8 or non-JSON text (truncated files
-                included), or an invalid graph.
+                included), JSON nested deeper than ``mission.inputs.MAX_JSON_DEPTH``,
+                or an invalid graph.
         """
         p = Path(path)
         try:
-            text = p.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise GraphError(f"{p}: cannot read ({exc.strerror or exc})") from exc
-        except UnicodeDecodeError as exc:
-            raise GraphError(f"{p}: not UTF-8 text ({exc.reason} at byte {exc.start})") from exc
-        try:
-            return cls.from_dict(_parse_json(text))
-        except GraphError as exc:
+            return cls.from_dict(read_json(p))
+        except (GraphError, InputError) as exc:
             raise GraphError(f"{p}: {exc}") from exc
 
     def save(self, path: str | Path) -> None:

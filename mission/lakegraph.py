@@ -89,6 +89,7 @@ from scipy.sparse.csgraph import dijkstra, shortest_path
 from common.config import ConfigError, load
 from common.geo import Origin, geodetic_to_enu
 from mission.graph import Edge, GraphError, MissionGraph, StochasticEdge
+from mission.inputs import InputError, check_output_file, read_json
 from mission.raster import ProbRaster, RasterError
 
 EIGHT = np.ones((3, 3), bool)
@@ -99,14 +100,41 @@ class LakeGraphError(ValueError):
     """A raster, target file or setting the graph builder refuses; the text says why."""
 
 
+_DOMAINS: dict[tuple[str, str], Callable[[Any], bool]] = {
+    ("p_deterministic", "a probability in [0, 1)"): lambda x: 0.0 <= x < 1.0,
+    ("p_water", "a probability in [0, 1)"): lambda x: 0.0 <= x < 1.0,
+    ("det_close_m", "a distance >= 0 m (0: no closing)"): lambda x: x >= 0.0,
+    ("mend_min_width_m", "a width >= 0 m (0: mend anywhere)"): lambda x: x >= 0.0,
+    ("min_body_m2", "an area >= 0 m2"): lambda x: x >= 0.0,
+    ("max_snap_m", "a distance > 0 m"): lambda x: x > 0.0,
+    ("clearance_m", "a distance >= 0 m"): lambda x: x >= 0.0,
+    ("shore_penalty", "a factor >= 1"): lambda x: x >= 1.0,
+    ("pinch_max_length_m", "a length > 0 m"): lambda x: x > 0.0,
+    ("pinch_min_ratio", "a ratio >= 1"): lambda x: x >= 1.0,
+    ("pinch_min_saving_m", "a length >= 0 m"): lambda x: x >= 0.0,
+    ("pinch_seed_spacing_m", "a spacing > 0 m"): lambda x: x > 0.0,
+    ("pinch_cluster_m", "a radius > 0 m"): lambda x: x > 0.0,
+    ("windy_distance_m", "a distance > 0 m"): lambda x: x > 0.0,
+    ("windy_p_block", "a probability in [0, 1]"): lambda x: 0.0 <= x <= 1.0,
+    ("windy_min_saving", "a fraction in [0, 1)"): lambda x: 0.0 <= x < 1.0,
+    ("max_stochastic_edges", "an integer >= 0"): lambda x: x >= 0,
+    ("dominance_tol", "a fraction >= 0"): lambda x: x >= 0.0,
+    ("smooth_iterations", "an integer >= 0"): lambda x: x >= 0,
+    ("seed", "an integer >= 0"): lambda x: x >= 0,
+}
+"""The domain of each :class:`LakeGraphConfig` field: (name, what it must be) -> test."""
+
+
 @dataclass
 class LakeGraphConfig:
     """Parameters of :func:`build_graph` (paper's values as defaults; TOML-overridable).
 
     Distances in metres, areas in square metres, probabilities in [0, 1]. ``det_close_m``
-    is the radius of the closing that mends deterministic water, ``mend_min_width_m`` the
-    narrowest water (diameter of a disk) in which it may mend (0: anywhere); see step 1 of
-    the module docstring.
+    is the radius of the closing that mends deterministic water (0: no closing),
+    ``mend_min_width_m`` the narrowest water (diameter of a disk) in which it may mend (0:
+    anywhere); see step 1 of the module docstring. A value outside its domain
+    (:data:`_DOMAINS`: finite; negative never; zero only where it switches a rule off) is
+    refused at construction with a ValueError naming the field.
     """
 
     p_deterministic: float = 0.9
@@ -131,20 +159,21 @@ class LakeGraphConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        if not 0.0 <= self.p_water < self.p_deterministic < 1.0:
-            raise ValueError("need 0 <= p_water < p_deterministic < 1")
-        if not 0.0 <= self.windy_p_block <= 1.0:
-            raise ValueError("windy_p_block must be in [0, 1]")
-        if self.shore_penalty < 1.0:
-            raise ValueError("shore_penalty must be >= 1")
-        names = ("det_close_m", "mend_min_width_m", "max_snap_m", "clearance_m")
-        for name in (*names, "pinch_max_length_m", "pinch_cluster_m"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"{name} must be >= 0")
-        if self.pinch_min_ratio < 1.0:
-            raise ValueError("pinch_min_ratio must be >= 1")
-        if self.max_stochastic_edges < 0 or self.smooth_iterations < 0:
-            raise ValueError("max_stochastic_edges and smooth_iterations must be >= 0")
+        """Refuse (ValueError naming the field) a value outside its domain (:data:`_DOMAINS`):
+        every number finite, lengths > 0 where zero means nothing (seed spacing, cluster
+        radius, windy distance, ...) and >= 0 where zero switches a rule off."""
+        for (name, what), ok in _DOMAINS.items():
+            value = getattr(self, name)
+            is_int = isinstance(value, int | np.integer) and not isinstance(value, bool)
+            real = is_int or isinstance(value, float | np.floating)
+            if real and not math.isfinite(value):
+                raise ValueError(f"{name} {value!r} is not finite: it must be {what}")
+            if not ((is_int if what.startswith("an integer") else real) and ok(value)):
+                raise ValueError(f"{name} {value!r} must be {what}")
+        if not self.p_water < self.p_deterministic:
+            raise ValueError(
+                f"p_water {self.p_water!r} must be below p_deterministic {self.p_deterministic!r}"
+            )
 
 
 # --------------------------------------------------------------------------------------------
@@ -176,8 +205,8 @@ def read_targets(path: str | Path) -> list[Point]:
     """Targets from a GeoJSON FeatureCollection of Points (``properties.name`` optional)."""
     p = Path(path)
     try:
-        doc = json.loads(p.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        doc = read_json(p)
+    except InputError as e:
         raise LakeGraphError(f"{p}: cannot read as GeoJSON ({e})") from e
     feats = doc.get("features") if isinstance(doc, dict) else None
     if not isinstance(feats, list):
@@ -868,6 +897,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = ap.parse_args(argv)
     out = Path(args.output)
     try:
+        check_output_file(out)
         cfg = load(LakeGraphConfig, args.config)
         start = parse_latlon(args.start)
         targets = read_targets(args.targets)
@@ -875,7 +905,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         name = args.name or out.name.removesuffix(".json").removesuffix(".graph")
         graph, report = build_graph(raster, targets, start, cfg, name=name)
         graph.save(out)
-    except (LakeGraphError, RasterError, ConfigError, GraphError) as e:
+    except (LakeGraphError, RasterError, ConfigError, GraphError, InputError, OSError) as e:
         print(f"asv mission build: error: {e}", file=sys.stderr)
         return 2
     for w in report.warnings:

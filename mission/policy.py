@@ -10,9 +10,15 @@ policy as a DAG of nodes with ids:
 * AND nodes ``{id, kind: "and", edge_id, p_traversable, traversable, blocked}``:
   the outcome of attempting stochastic edge ``edge_id``.
 
-:meth:`Policy.from_dict` checks the JSON Schema ``docs/policy.schema.json`` and
-then the semantics; everything refused raises :class:`PolicyError` whose message
-names the node: ``"node 7: next 99 is not a node id"``.
+:meth:`Policy.from_dict` checks the JSON Schema ``docs/policy.schema.json``, then the
+semantics (references, acyclicity, info strings, probabilities) and then that the policy
+agrees with its graph (:meth:`Policy.check_costs`): each action's route ``at → via… → to``
+is a walk over the edges its state knows open and its ``cost`` that walk's length, and
+``expected_cost`` is the policy's expectation over the AND probabilities (costs within
+:data:`COST_RTOL`); so a graph that lost or changed an edge a route uses, an edited cost
+or a ``via`` off the graph is refused.
+Everything refused raises :class:`PolicyError` whose message names the node:
+``"node 7: next 99 is not a node id"``.
 """
 
 from __future__ import annotations
@@ -20,7 +26,7 @@ from __future__ import annotations
 import copy
 import json
 import math
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -29,7 +35,8 @@ from typing import Any
 import jsonschema
 
 from common.fileio import atomic_write_json
-from mission.graph import GraphError, MissionGraph
+from mission.graph import Arc, GraphError, MissionGraph
+from mission.inputs import InputError, read_json
 
 POLICY_VERSION = 1
 SCHEMA_PATH = Path(__file__).resolve().parents[1] / "docs" / "policy.schema.json"
@@ -37,6 +44,11 @@ SCHEMA_PATH = Path(__file__).resolve().parents[1] / "docs" / "policy.schema.json
 
 P_TOL = 1e-9
 """Tolerance of ``p_traversable == 1 - p_block``."""
+
+COST_RTOL = 1e-6
+"""Relative tolerance (of the recomputed value, at least 1 m) between a cost a policy
+states in metres (an action's ``cost``, ``expected_cost``) and the one recomputed from
+its graph."""
 
 
 class PolicyError(ValueError):
@@ -69,8 +81,86 @@ def _schema_errors(d: Any) -> None:
     raise PolicyError(f"{where}{': ' + rest if rest else ''}: {err.message}")
 
 
-def _reject_constant(name: str) -> Any:
-    raise PolicyError(f"{name} is not valid JSON")
+def _same_cost(stated: float, computed: float) -> bool:
+    """``stated`` equals ``computed`` (metres) within :data:`COST_RTOL`."""
+    return abs(stated - computed) <= COST_RTOL * max(1.0, abs(computed))
+
+
+class KnownRoutes:
+    """Travel hop by hop over the known-open graph of an info string (one letter A/T/U per
+    stochastic edge): the deterministic edges plus the stochastic edges whose letter is
+    ``T``. Each hop ``a → b`` takes the shortest such edge joining ``a`` and ``b``, as the
+    executor's paths (``services/executor/paths.py``) and the solver's distances do."""
+
+    def __init__(self, graph: MissionGraph) -> None:
+        self.adj: list[list[Arc]] = graph.adjacency()
+
+    def hop(self, info: str, a: int, b: int) -> float:
+        """Length (metres) of the shortest known-open edge joining ``a`` and ``b``; ``inf``
+        when there is none."""
+        return min(
+            (
+                arc.length
+                for arc in self.adj[a]
+                if arc.to == b and (arc.edge_id is None or info[arc.edge_id] == "T")
+            ),
+            default=math.inf,
+        )
+
+    def walk_length(self, info: str, walk: Sequence[int]) -> tuple[float, tuple[int, int] | None]:
+        """Length (metres) of ``walk`` (node ids) and ``None``, or ``inf`` and the first hop
+        no known-open edge joins; a lone node is a walk of 0 m."""
+        total = 0.0
+        for a, b in zip(walk[:-1], walk[1:], strict=True):
+            h = self.hop(info, a, b)
+            if math.isinf(h):
+                return math.inf, (a, b)
+            total += h
+        return total, None
+
+
+def _successors(node: Mapping[str, Any]) -> list[int]:
+    """The ids a node leads to: ``[next]`` (or none) for OR, both outcomes for AND."""
+    if node["kind"] == "and":
+        return [node["traversable"], node["blocked"]]
+    return [] if node["next"] is None else [node["next"]]
+
+
+def expected_value(graph: MissionGraph, nodes: Mapping[int, Mapping[str, Any]], root: int) -> float:
+    """Expected cost (metres) of the policy DAG ``nodes`` (by id) from ``root``: an OR node's
+    action cost plus its successor's value; an AND node's value over its edge's outcomes,
+    ``p_traversable`` × (``length`` + open branch) + the rest × (``blocked_cost`` + blocked
+    branch). Iterative (no recursion limit); PolicyError on a cycle or a dangling id."""
+    value: dict[int, float] = {}
+    busy: set[int] = set()
+    stack: list[int] = [root]
+    while stack:
+        nid = stack[-1]
+        if nid in value:
+            stack.pop()
+            continue
+        node = nodes.get(nid)
+        if node is None:
+            raise PolicyError(f"node {nid} is not a node id")
+        succ = _successors(node)
+        todo = [c for c in succ if c not in value]
+        if todo:
+            if nid in busy or any(c in busy for c in todo):
+                raise PolicyError(f"node {nid}: cycle in the policy")
+            busy.add(nid)
+            stack.extend(todo)
+            continue
+        stack.pop()
+        busy.discard(nid)
+        if node["kind"] == "or":
+            value[nid] = node["action"]["cost"] + (value[succ[0]] if succ else 0.0)
+        else:
+            e = graph.stochastic_edges[node["edge_id"]]
+            q = node["p_traversable"]
+            value[nid] = q * (e.length + value[succ[0]]) + (1.0 - q) * (
+                e.blocked_cost + value[succ[1]]
+            )
+    return value[root]
 
 
 @dataclass
@@ -140,20 +230,8 @@ class Policy:
         """Read and validate a ``*.policy.json``; PolicyError ``"<path>: <reason>"``."""
         p = Path(path)
         try:
-            text = p.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise PolicyError(f"{p}: cannot read ({exc.strerror or exc})") from exc
-        except UnicodeDecodeError as exc:
-            raise PolicyError(f"{p}: not UTF-8 text ({exc.reason} at byte {exc.start})") from exc
-        try:
-            try:
-                d = json.loads(text, parse_constant=_reject_constant)
-            except json.JSONDecodeError as exc:
-                raise PolicyError(
-                    f"not valid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})"
-                ) from exc
-            return cls.from_dict(d)
-        except PolicyError as exc:
+            return cls.from_dict(read_json(p))
+        except (PolicyError, InputError) as exc:
             raise PolicyError(f"{p}: {exc}") from exc
 
     def validate(self) -> None:
@@ -203,6 +281,45 @@ class Policy:
             else:
                 self._check_and(nid, node, k)
         self.topological_order()
+        self.check_costs()
+
+    def check_costs(self) -> None:
+        """The policy agrees with its graph (the structure is assumed checked).
+
+        Every OR node's route ``state.at``, ``action.via``..., ``action.to`` is a walk over
+        known-open edges (the deterministic ones and the stochastic ones its info marks
+        ``T``; hop by hop the shortest edge joining two nodes) and its ``action.cost`` is
+        that walk's length; ``expected_cost`` is :func:`expected_value` from the root.
+        Costs are compared within :data:`COST_RTOL`. So a graph that lost or changed an edge
+        a route uses, an edited cost or a ``via`` off the graph is refused.
+        """
+        routes = KnownRoutes(self.graph)
+        for nid, node in self.nodes.items():
+            if node["kind"] == "or":
+                self._check_route(nid, node, routes)
+        expected = expected_value(self.graph, self.nodes, self.root)
+        if not _same_cost(self.expected_cost, expected):
+            raise PolicyError(
+                f"expected_cost {self.expected_cost:.9g} m, but the policy's actions over its "
+                f"graph cost {expected:.9g} m in expectation"
+            )
+
+    def _check_route(self, nid: int, node: dict, routes: KnownRoutes) -> None:
+        st, act = node["state"], node["action"]
+        at, to, via, info = st["at"], act["to"], act["via"], st["info"]
+        walk = [at, *via, to] if via or at != to else [at]
+        where = f"node {nid}: {act['kind']} {at} → {to}"
+        length, gap = routes.walk_length(info, walk)
+        if gap is not None:
+            raise PolicyError(
+                f"{where}: action.via {via} is not a path in the graph: no known-open edge "
+                f"{gap[0]}–{gap[1]} (info {info!r})"
+            )
+        if not _same_cost(act["cost"], length):
+            raise PolicyError(
+                f"{where}: action.cost {act['cost']:.9g} m, but its path "
+                f"{' → '.join(map(str, walk))} is {length:.9g} m over the graph's edges"
+            )
 
     def _check_or(self, nid: int, node: dict, n: int, k: int, targets: set[int]) -> None:
         g = self.graph
@@ -294,10 +411,7 @@ class Policy:
 
     def successors(self, nid: int) -> list[int]:
         """The ids a node leads to: ``[next]`` (or none) for OR, both outcomes for AND."""
-        node = self.nodes[nid]
-        if node["kind"] == "and":
-            return [node["traversable"], node["blocked"]]
-        return [] if node["next"] is None else [node["next"]]
+        return _successors(self.nodes[nid])
 
     def topological_order(self) -> list[int]:
         """Ids of the nodes reachable from the root, parents before children.

@@ -39,6 +39,7 @@ from scipy import ndimage
 from tqdm import tqdm
 
 from common.fileio import atomic_target
+from mission.inputs import InputError, check_output_file
 
 # SCL classes masked out: 0 no data, 1 saturated/defective, 3 cloud shadow, 8/9 cloud medium/high
 # probability, 10 thin cirrus, 11 snow/ice.
@@ -439,9 +440,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("-o", "--output", required=True, help="output probability GeoTIFF")
     args = ap.parse_args(argv)
     try:
+        check_output_file(args.output)
         prob, n_valid, transform, crs = water_probability(args.scenes, args.date_from, args.date_to)
         out = write_probability(args.output, prob, n_valid, transform, crs)
-    except (SatelliteError, RasterioError, OSError) as e:
+    except (SatelliteError, RasterioError, OSError, InputError) as e:
         print(f"asv mission water: error: {e}", file=sys.stderr)
         return 2
     seen = n_valid > 0

@@ -17,7 +17,6 @@ with their action, AND nodes as diamonds with the open / blocked outcomes).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -35,6 +34,7 @@ from matplotlib.lines import Line2D  # noqa: E402
 
 from common.fileio import atomic_target
 from mission.graph import GraphError, MissionGraph  # noqa: E402
+from mission.inputs import InputError, check_output_file, read_json  # noqa: E402
 from mission.policy import Policy, PolicyError  # noqa: E402
 
 KIND_COLOURS = {"pinch": "#ff7f0e", "windy": "#d4a017"}
@@ -535,17 +535,9 @@ def load_any(path: str | Path) -> MissionGraph | Policy:
     """A ``*.graph.json`` as a MissionGraph or a ``*.policy.json`` as a Policy (by content)."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ShowError(f"{p}: cannot read ({exc.strerror or exc})") from exc
-    except UnicodeDecodeError as exc:
-        raise ShowError(f"{p}: not UTF-8 text") from exc
-    try:
-        d = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ShowError(
-            f"{p}: not valid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})"
-        ) from exc
+        d = read_json(p)
+    except InputError as exc:
+        raise ShowError(f"{p}: {exc}") from exc
     if not isinstance(d, dict):
         raise ShowError(f"{p}: expected a JSON object, got {type(d).__name__}")
     nodes = d.get("nodes")
@@ -593,11 +585,15 @@ def figure_for(obj: MissionGraph | Policy, raster: str | Path | None = None) -> 
 def render(path_in: str | Path, out_png: str | Path, raster: str | Path | None = None) -> Path:
     """Render a graph or policy file to a PNG (parent directory created); returns the path.
 
-    Raises ShowError (nothing written) for an unreadable or invalid input.
+    Raises ShowError (nothing written) for an unreadable or invalid input, or an output
+    path that cannot be written (checked first).
     """
+    try:
+        out = check_output_file(out_png)
+    except InputError as exc:
+        raise ShowError(str(exc)) from exc
     obj = load_any(path_in)
     fig = figure_for(obj, raster=raster)
-    out = Path(out_png)
     try:
         with atomic_target(out, suffix=".png") as tmp:
             fig.savefig(tmp, dpi=DPI, format="png")
@@ -624,6 +620,9 @@ def main(argv: list[str] | None = None) -> int:
         out = render(args.input, args.output, raster=args.raster)
     except ShowError as exc:
         print(f"asv mission show: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # the write itself failed (disk full, a race on the target)
+        print(f"asv mission show: cannot write {args.output}: {exc}", file=sys.stderr)
         return 2
     print(f"-> {out}", file=sys.stderr)
     return 0

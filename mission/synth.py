@@ -42,6 +42,7 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import json
+import math
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -53,6 +54,8 @@ from rasterio.transform import Affine, from_origin, xy
 from rasterio.warp import transform as warp_transform
 from scipy import ndimage
 from tqdm import tqdm
+
+from mission.inputs import InputError, check_output_dir
 
 CRS = "EPSG:32632"
 TILE = "T32TMT"
@@ -224,6 +227,53 @@ def _pick_start(truth: np.ndarray) -> np.ndarray:
     return cand[int(np.lexsort((cand[:, 1], -cand[:, 0]))[0])]
 
 
+SYNTH_FLAGS = {"out_dir": "-o", "seed": "--seed", "size_px": "--size", "n_dates": "--dates"}
+"""The ``asv mission synth`` option of each :func:`synth_lake` argument (in its messages)."""
+
+
+def _refusal(name: str, value: object, what: str) -> InputError:
+    """InputError ``"<option> <value>: <what>"`` for :func:`synth_lake` argument ``name``."""
+    return InputError(f"{SYNTH_FLAGS.get(name, name)} {value!r}: {what}")
+
+
+def _is_int(value: object) -> bool:
+    return isinstance(value, int | np.integer) and not isinstance(value, bool)
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool)
+
+
+def check_synth_args(
+    out_dir: str | Path,
+    seed: int,
+    size_px: int,
+    n_dates: int,
+    res_m: float = 10.0,
+    n_targets: int = 5,
+) -> Path:
+    """The output folder as a Path once every :func:`synth_lake` argument is valid; else
+    InputError (a ValueError) naming the first bad one by its command-line option.
+
+    ``seed`` an integer >= 0 (numpy's seeds), ``size_px`` even and >= 120, ``n_dates`` >= 2
+    (the strait needs an open and a closed date), ``n_targets`` >= 1, ``res_m`` finite > 0,
+    and ``out_dir`` a folder that exists or can be created.
+    """
+    if not (_is_int(seed) and seed >= 0):
+        raise _refusal("seed", seed, "must be an integer >= 0")
+    if not (_is_int(size_px) and size_px >= 120 and size_px % 2 == 0):
+        raise _refusal("size_px", size_px, "must be an even number of pixels >= 120")
+    if not (_is_int(n_dates) and n_dates >= 2):
+        raise _refusal(
+            "n_dates", n_dates, "must be >= 2 (the strait needs an open and a closed date)"
+        )
+    if not (_is_int(n_targets) and n_targets >= 1):
+        raise _refusal("n_targets", n_targets, "must be >= 1")
+    if not (_is_number(res_m) and 0 < res_m < math.inf):
+        raise _refusal("res_m", res_m, "must be a finite number of metres > 0")
+    return check_output_dir(out_dir, SYNTH_FLAGS["out_dir"])
+
+
 def synth_lake(
     out_dir: str | Path,
     seed: int = 0,
@@ -232,12 +282,11 @@ def synth_lake(
     res_m: float = 10.0,
     n_targets: int = 5,
 ) -> SynthLake:
-    """Write a procedural lake's S2-like L2A stack and truth to ``out_dir``."""
-    if size_px < 120 or size_px % 2:
-        raise ValueError("size_px must be even and >= 120")
-    if n_dates < 2:
-        raise ValueError("n_dates must be >= 2 (the strait needs an open and a closed date)")
-    out = Path(out_dir)
+    """Write a procedural lake's S2-like L2A stack and truth to ``out_dir``.
+
+    Every argument is checked (:func:`check_synth_args`) before the folder is created.
+    """
+    out = check_synth_args(out_dir, seed, size_px, n_dates, res_m, n_targets)
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
     n = size_px
@@ -367,6 +416,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--size", type=int, default=300, help="grid size in 10 m pixels (even)")
     p.add_argument("--dates", type=int, default=12, help="number of dates")
     a = p.parse_args(argv)
+    try:
+        check_synth_args(a.out, a.seed, a.size, a.dates)
+    except InputError as exc:
+        print(f"asv mission synth: refused: {exc}", file=sys.stderr)
+        return 2
     lake = synth_lake(a.out, seed=a.seed, size_px=a.size, n_dates=a.dates)
     print(
         f"synth: {len(lake.dates)} dates {lake.dates[0]}..{lake.dates[-1]}, "

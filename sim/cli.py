@@ -10,7 +10,9 @@ graph's edges and near its shore (a fraction ``F``, default 0.5), for training s
 inspection: ``left_NNNN.png``, ``right_NNNN.png`` (BGR), ``depth_NNNN.npy`` (float32
 metres, NaN = no depth), ``mask_NNNN.png`` (255 = water, the true mask of the left
 image), and ``frames.json`` (pose and camera intrinsics per frame). Every file is
-written atomically; a bad scenario is refused (exit 2) before anything is written.
+written atomically; a bad scenario (its file, or a lake that cannot be built from it: a
+missing graph, an ``[edges]`` id out of range, ...) or flag is refused (exit 2, one line)
+before anything is written.
 """
 
 from __future__ import annotations
@@ -25,13 +27,25 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
+from common.cli import Bounds, check_flags
 from common.config import ConfigError
 from common.fileio import atomic_write_bytes, atomic_write_json
 from mission.policy import Policy
 from sim.camera import StereoCamera, poses_along_edges, poses_near_shore
 from sim.mission import SERVICES, MissionRunError, run_mission, summary
 from sim.scenario import load_scenario
-from sim.world import build_world
+from sim.world import World, build_world, lake_of
+
+RENDER_FLAGS: dict[str, Bounds] = {
+    "--n": {"ge": 1, "integer": True},
+    "--near-shore": {"ge": 0, "le": 1},
+}
+MISSION_FLAGS: dict[str, Bounds] = {
+    "--time-scale": {"gt": 0, "le": 16},
+    "--timeout": {"gt": 0},
+}
+"""The bounds of ``asv mission run``'s numeric flags (``--time-scale``: what the stack keeps
+up with at most; ``asv demo`` runs its mission within them too)."""
 
 
 def _png(img: np.ndarray) -> bytes:
@@ -41,9 +55,17 @@ def _png(img: np.ndarray) -> bytes:
     return buf.tobytes()
 
 
-def render(scenario: str | None, n: int, out: Path, seed: int = 0, near_shore: float = 0.5):
-    """Render ``n`` frames into ``out``; returns the frames.json document."""
-    world = build_world(load_scenario(scenario))
+def render(
+    scenario: str | None,
+    n: int,
+    out: Path,
+    seed: int = 0,
+    near_shore: float = 0.5,
+    world: World | None = None,
+) -> dict:
+    """Render ``n`` frames into ``out``; returns the frames.json document. ``world``: the
+    scenario's world when already built (else it is built here)."""
+    world = world if world is not None else build_world(load_scenario(scenario))
     cam = StereoCamera(world)
     k = int(round(n * near_shore))
     poses = poses_near_shore(world, k, seed) + poses_along_edges(world, n - k, seed)
@@ -111,15 +133,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     a = ap.parse_args(argv)
     if a.cmd == "run":
         return cmd_run(a)
-    if a.n < 1 or not 0.0 <= a.near_shore <= 1.0:
-        print("asv sim render: --n must be >= 1 and --near-shore in [0, 1]", file=sys.stderr)
-        return 2
     try:
-        load_scenario(a.scenario)
+        check_flags(a, RENDER_FLAGS)
+        world = build_world(load_scenario(a.scenario))  # a lake that cannot be built: refused
     except ConfigError as e:
         print(f"asv sim render: {e}", file=sys.stderr)
         return 2
-    doc = render(a.scenario, a.n, a.out, a.seed, a.near_shore)
+    doc = render(a.scenario, a.n, a.out, a.seed, a.near_shore, world=world)
     print(f"wrote {len(doc['frames'])} frames to {a.out}", file=sys.stderr)
     return 0
 
@@ -151,12 +171,10 @@ def cmd_run(a: argparse.Namespace) -> int:
     if a.tiles is not None and not a.tiles.is_file():
         print(f"asv mission run: --tiles {a.tiles}: no such file", file=sys.stderr)
         return 2
-    if not 0 < a.time_scale <= 16:
-        print("asv mission run: --time-scale must be in (0, 16]", file=sys.stderr)
-        return 2
     try:
+        check_flags(a, MISSION_FLAGS)
         Policy.load(a.policy)
-        load_scenario(None if a.scenario == "example" else a.scenario)
+        lake_of(load_scenario(None if a.scenario == "example" else a.scenario))
     except (PolicyError, ConfigError, OSError) as e:
         print(f"asv mission run: {e}", file=sys.stderr)
         return 2

@@ -33,9 +33,10 @@ from pathlib import Path
 import numpy as np
 from scipy import ndimage
 
+from common.config import ConfigError
 from common.geo import Origin, enu_to_geodetic
-from mission.graph import MissionGraph
-from mission.raster import ProbRaster
+from mission.graph import GraphError, MissionGraph
+from mission.raster import ProbRaster, RasterError
 from sim.scenario import Scenario
 
 RHO_AIR = 1.225
@@ -318,12 +319,24 @@ def _point_at(line: np.ndarray, frac: float) -> tuple[np.ndarray, np.ndarray]:
     return line[i] + t * seg[i], tangent
 
 
+def check_edge_ids(graph: MissionGraph, scenario: Scenario) -> None:
+    """Refuse (``ConfigError``, naming the key and the ids allowed) an ``[edges] blocked`` or
+    ``open`` id that is not one of the graph's stochastic edges."""
+    n = len(graph.stochastic_edges)
+    for key in ("blocked", "open"):
+        bad = [i for i in getattr(scenario.edges, key) if not 0 <= i < n]
+        if bad:
+            allowed = f"0..{n - 1}" if n else "none: the graph has no stochastic edges"
+            raise ConfigError(
+                f"scenario [edges] {key} = {bad}: not stochastic edge ids of the graph "
+                f"(allowed: {allowed})"
+            )
+
+
 def sample_edge_states(graph: MissionGraph, scenario: Scenario) -> dict[int, bool]:
     """True state (blocked?) of every stochastic edge: forced, else drawn with its p_block."""
+    check_edge_ids(graph, scenario)
     n = len(graph.stochastic_edges)
-    bad = [i for i in (*scenario.edges.blocked, *scenario.edges.open) if not 0 <= i < n]
-    if bad:
-        raise ValueError(f"scenario edges {bad} are not stochastic edge ids (graph has {n})")
     rng = np.random.default_rng(scenario.edges.seed)
     draws = rng.random(n)
     out = {}
@@ -336,6 +349,42 @@ def sample_edge_states(graph: MissionGraph, scenario: Scenario) -> dict[int, boo
     return out
 
 
+def lake_of(
+    scenario: Scenario, graph: MissionGraph | None = None, raster: ProbRaster | None = None
+) -> tuple[MissionGraph, ProbRaster]:
+    """The mission graph and probability raster of ``scenario``'s ``[lake]`` (each read
+    unless given), checked for building its world: ``ConfigError`` naming the key for an
+    unreadable or invalid ``[lake] graph``, a graph with no ``origin``, ``[edges]`` ids that
+    are not the graph's stochastic edges, no raster or an unreadable one. Cheap (no grid is
+    built): what a command checks before it starts anything."""
+    g = scenario.lake.graph
+    gpath = EXAMPLE_GRAPH if g == "example" else scenario.resolve(g)
+    if graph is None:
+        try:
+            graph = MissionGraph.load(gpath)
+        except GraphError as e:
+            raise ConfigError(f"scenario [lake] graph = {g!r}: {e}") from e
+    if not graph.origin:
+        raise ConfigError(
+            f"scenario [lake] graph = {g!r}: the graph has no 'origin'; the simulator needs "
+            "its geodetic anchor"
+        )
+    check_edge_ids(graph, scenario)
+    if raster is None:
+        if scenario.lake.raster:
+            p = scenario.resolve(scenario.lake.raster)
+        elif graph.raster:
+            p = Path(graph.raster)  # a graph's relative raster is relative to the graph file
+            p = p if p.is_absolute() else gpath.parent / p
+        else:
+            raise ConfigError("scenario [lake] raster is not set and the graph has no 'raster'")
+        try:
+            raster = ProbRaster.read(p)
+        except RasterError as e:
+            raise ConfigError(f"scenario [lake] raster: {e}") from e
+    return graph, raster
+
+
 def build_world(
     scenario: Scenario,
     graph: MissionGraph | None = None,
@@ -344,22 +393,9 @@ def build_world(
     wave_half_width_m: float = 40.0,
     wave_push_n: float = 150.0,
 ) -> World:
-    """The true world of ``scenario`` (graph and raster read from its ``[lake]`` if not given)."""
-    g = scenario.lake.graph
-    gpath = EXAMPLE_GRAPH if g == "example" else scenario.resolve(g)
-    if graph is None:
-        graph = MissionGraph.load(gpath)
-    if raster is None:
-        if scenario.lake.raster:
-            p = scenario.resolve(scenario.lake.raster)
-        elif graph.raster:
-            p = Path(graph.raster)  # a graph's relative raster is relative to the graph file
-            p = p if p.is_absolute() else gpath.parent / p
-        else:
-            raise ValueError("the scenario names no raster and the graph has no 'raster'")
-        raster = ProbRaster.read(p)
-    if not graph.origin:
-        raise ValueError("the graph has no 'origin'; the simulator needs its geodetic anchor")
+    """The true world of ``scenario`` (graph and raster read from its ``[lake]`` if not
+    given; a lake that cannot be built is refused by :func:`lake_of`, ``ConfigError``)."""
+    graph, raster = lake_of(scenario, graph, raster)
     origin = Origin(float(graph.origin["lat0"]), float(graph.origin["lon0"]))
     x0, y0, prob = _enu_grid(raster, origin, res_m)
     water = prob > 0.5

@@ -60,6 +60,12 @@ def client_bus(router: str, vehicle: str) -> Iterator[Bus]:
 def pytest_configure(config: pytest.Config) -> None:
     # Only the controlling pytest process sets the mark; everything it starts inherits it.
     os.environ.setdefault(SESSION_MARK, uuid.uuid4().hex)
+    # State (supervisor locks, generated credentials, services' default state folders) in a
+    # folder of this run's, never the user's ~/.local/state; children inherit it.
+    if not os.environ.get("ASVNAV_KEEP_STATE"):
+        import tempfile
+
+        os.environ["XDG_STATE_HOME"] = tempfile.mkdtemp(prefix="asvnav-test-state-")
 
 
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:

@@ -13,7 +13,9 @@ heron-water's ``images/NNN.jpg`` + ``masks/NNN.png`` and a render directory's
 ``left_NNNN.png`` + ``mask_NNNN.png`` work) and reports water IoU at 640 x 360: ``n``,
 ``iou_mean`` (per image), ``iou_pooled`` (over all pixels) and ``fps``. ``export`` writes
 an ONNX graph (opset 17, fixed input (1, 3, 180, 320) RGB in [0, 1], output water
-probability (1, 1, 360, 640)). ``audit`` runs the model over the heron-water frames
+probability (1, 1, 360, 640)) atomically; an ``--opset`` outside :func:`supported_opsets`
+or an ``-o`` that is a folder (or anything but a regular file) is refused (exit 2) before
+the model is loaded. ``audit`` runs the model over the heron-water frames
 outside the validation block and flags the masks that contradict it
 (:mod:`offline.perception.audit`); its JSON is what ``train --exclude`` takes.
 """
@@ -29,8 +31,12 @@ import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
+from common.fileio import NotRegularFileError, atomic_target, check_target
+
 ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_DATA = ROOT.parent / "shared" / "data" / "heron-water"
+MIN_OPSET = 9
+"""The oldest ONNX opset the model exports to (its bilinear upsampling needs opset 9)."""
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -125,12 +131,32 @@ def _eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def supported_opsets() -> range:
+    """The ONNX opsets ``export`` writes: :data:`MIN_OPSET` up to the newest the installed
+    torch's TorchScript exporter supports (20 in torch 2.13)."""
+    from torch.onnx import _constants
+
+    return range(MIN_OPSET, getattr(_constants, "ONNX_TORCHSCRIPT_EXPORTER_MAX_OPSET", 20) + 1)
+
+
+def check_export(out: Path, opset: int) -> None:
+    """Refuse an export before anything is loaded or written: ``ValueError`` for an
+    unsupported ``opset``, ``NotRegularFileError`` for an ``out`` that exists and is not
+    a regular file (a folder, ...)."""
+    ok = supported_opsets()
+    if opset not in ok:
+        raise ValueError(f"--opset must be one of {ok.start}..{ok.stop - 1}, got {opset}")
+    check_target(out)
+
+
 def export_onnx(weights: Path, out: Path, opset: int = 17) -> Path:
-    """Export the model + sigmoid with a fixed input shape to ONNX (TorchScript exporter)."""
+    """Export the model + sigmoid with a fixed input shape to ONNX (TorchScript exporter),
+    atomically (a failed export leaves ``out`` as it was); refused as :func:`check_export`."""
     import torch
 
     from services.perception.model import load_weights
 
+    check_export(out, opset)
     model = load_weights(weights)
     w, h = model.input_size
 
@@ -142,13 +168,12 @@ def export_onnx(weights: Path, out: Path, opset: int = 17) -> Path:
         def forward(self, x: torch.Tensor) -> torch.Tensor:
             return torch.sigmoid(self.m(x))
 
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with torch.no_grad(), warnings.catch_warnings():
+    with atomic_target(out, suffix=".onnx") as tmp, torch.no_grad(), warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)  # the legacy exporter is wanted
         torch.onnx.export(
             Prob(model).eval(),
             (torch.rand(1, 3, h, w),),
-            str(out),
+            str(tmp),
             input_names=["rgb"],
             output_names=["water_prob"],
             opset_version=opset,
@@ -273,7 +298,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.cmd == "audit":
             return _audit(args)
         return _export(args)
-    except (WeightsError, FileNotFoundError, ValueError) as err:
+    except (WeightsError, FileNotFoundError, NotRegularFileError, ValueError) as err:
         print(f"asv perception {args.cmd}: {err}", file=sys.stderr)
         return 2
 

@@ -41,7 +41,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from common import clock, vehicle
-from common.config import ConfigError
+from common.config import ConfigError, check_number, require_positive
 from common.messages import OccupancyGrid, Odom, SonarDepth, SonarObstacles, Waterline
 from common.service import Service, ServiceConfig, run_service
 from services.mapper.mapper import MapParams, Mapper, SensorGeometry
@@ -81,6 +81,9 @@ class MapperConfig(ServiceConfig):
     map: MapParams = field(default_factory=MapParams)
 
     def __post_init__(self) -> None:
+        require_positive(self, ("stale_s", "pose_horizon_s"))
+        check_number("max_extrapolation_s", self.max_extrapolation_s, ge=0)
+        check_number("max_queue", self.max_queue, gt=0, integer=True)
         sensor_geometry(self.vehicle_description)  # refuse a bad description at load (exit 2)
 
 

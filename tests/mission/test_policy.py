@@ -75,7 +75,8 @@ def and_node(nid: int, edge_id: int, p: float, t: int, b: int) -> dict[str, Any]
 # Go to T1; attempt the pinch. Open: cross to 2, home via 1 (15 m). Blocked: back to the dock
 # (10 m), attempt the windy edge. Open: cross to 2, home over it (20 m). Blocked: go round to 2
 # (100 m) and home (100 m). By hand: 3 leaves (nodes 3, 6, 8); the longest branch 0-1-4-7-8
-# holds 5 OR nodes (actions). Expected cost 10 + ½(5 + 15) + ½(10 + ¾·40 + ¼·220) = 67.5.
+# holds 5 OR nodes (actions). Expected cost 10 + ½(5 + 15) + ½(5 + 10 + ¾·40 + ¼·220) = 70
+# (the blocked attempt of the pinch costs its length, 5 m).
 NODES = [
     or_node(0, 0, [], "AA", "move", 1, 10.0, 1),
     or_node(1, 1, [1], "AA", "attempt", 1, 0.0, 2, edge_id=0),
@@ -90,8 +91,8 @@ NODES = [
 DOC: dict[str, Any] = {
     "version": 1,
     "graph": GRAPH,
-    "expected_cost": 67.5,
-    "lower_bound": 67.5,
+    "expected_cost": 70.0,
+    "lower_bound": 70.0,
     "solver": {"name": "by-hand", "expansions": 0, "states": 9, "seconds": 0.0},
     "root": 0,
     "nodes": NODES,
@@ -116,7 +117,7 @@ def test_schema_file_is_valid_draft_2020_12() -> None:
 def test_hand_policy_loads_and_round_trips(tmp_path: Path) -> None:
     pol = Policy.from_dict(doc())
     assert pol.root == 0 and sorted(pol.nodes) == list(range(9))
-    assert pol.expected_cost == 67.5 and pol.solver["name"] == "by-hand"
+    assert pol.expected_cost == 70.0 and pol.solver["name"] == "by-hand"
     assert pol.graph == MissionGraph.from_dict(GRAPH)
     assert pol.to_dict() == DOC
     assert Policy.from_dict(pol.to_dict()) == pol
@@ -235,7 +236,7 @@ INVALID = [
     ("root", 50, "root 50 is not a node id"),
     ("graph.stochastic_edges.0.p_block", 1.5, "graph: stochastic_edges[0]: p_block 1.5"),
     ("graph.n_nodes", "3", "graph.n_nodes: '3' is not of type 'integer'"),
-    ("lower_bound", 70.0, "lower_bound 70.0 exceeds expected_cost"),
+    ("lower_bound", 70.5, "lower_bound 70.5 exceeds expected_cost"),
 ]
 
 
@@ -275,7 +276,7 @@ def test_load_errors_name_the_file(tmp_path: Path) -> None:
     bad.write_text(json.dumps(DOC)[:-10])
     with pytest.raises(PolicyError, match=r"bad\.policy\.json: not valid JSON"):
         Policy.load(bad)
-    bad.write_text(json.dumps(DOC).replace("67.5", "NaN", 1))
+    bad.write_text(json.dumps(DOC).replace("70.0", "NaN", 1))
     with pytest.raises(PolicyError, match=r"bad\.policy\.json: NaN is not valid JSON"):
         Policy.load(bad)
     bad.write_text(json.dumps(mutate("nodes.3.next", 4)))
@@ -303,7 +304,7 @@ def test_save_refuses_invalid_and_leaves_file(tmp_path: Path) -> None:
 def test_render_text_hand_policy() -> None:
     text = render_text(Policy.from_dict(doc()))
     lines = text.splitlines()
-    assert lines[0] == ("Policy for tiny: expected cost 67.5 m, 9 nodes, 3 contingencies, depth 5")
+    assert lines[0] == ("Policy for tiny: expected cost 70.0 m, 9 nodes, 3 contingencies, depth 5")
     assert lines[1:] == [
         "1. go to T1 (node 1) — 10 m",
         "2. attempt edge 0 (pinch 1–2, p_block 0.50) from T1 (node 1)",

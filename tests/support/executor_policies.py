@@ -44,14 +44,15 @@ GRAPH: dict[str, Any] = {
 
 def or_node(
     nid: int, at: int, visited: list[int], info: str, kind: str, to: int, nxt: int | None,
-    edge_id: int = -1, via: list[int] | None = None,
+    edge_id: int = -1, via: list[int] | None = None, *, cost: float,
 ) -> dict[str, Any]:  # fmt: skip
-    """A policy OR node (DESIGN "Files")."""
+    """A policy OR node (DESIGN "Files"); ``cost`` is the length (m) of its route
+    ``at → via… → to`` over the graph's edges (mission.policy checks it)."""
     return {
         "id": nid,
         "kind": "or",
         "state": {"at": at, "visited": visited, "info": info},
-        "action": {"kind": kind, "to": to, "edge_id": edge_id, "cost": 0.0, "via": via or []},
+        "action": {"kind": kind, "to": to, "edge_id": edge_id, "cost": cost, "via": via or []},
         "next": nxt,
     }
 
@@ -62,22 +63,23 @@ def and_node(nid: int, edge_id: int, p: float, t: int, b: int) -> dict[str, Any]
             "traversable": t, "blocked": b}  # fmt: skip
 
 
+# Expected cost 10 + ½(5 + 15) + ½(5 + 10 + ¾(12 + 12) + ¼(12 + 100 + 100)) = 63 m.
 NODES = [
-    or_node(0, 0, [], "AA", "move", 1, 1),
-    or_node(1, 1, [1], "AA", "attempt", 1, 2, edge_id=0),
+    or_node(0, 0, [], "AA", "move", 1, 1, cost=10.0),
+    or_node(1, 1, [1], "AA", "attempt", 1, 2, edge_id=0, cost=0.0),
     and_node(2, 0, 0.5, 3, 4),
-    or_node(3, 2, [1, 2], "TA", "home", 0, None, via=[1]),
-    or_node(4, 1, [1], "UA", "attempt", 0, 5, edge_id=1),
+    or_node(3, 2, [1, 2], "TA", "home", 0, None, via=[1], cost=15.0),
+    or_node(4, 1, [1], "UA", "attempt", 0, 5, edge_id=1, cost=10.0),
     and_node(5, 1, 0.75, 6, 7),
-    or_node(6, 2, [1, 2], "UT", "home", 0, None),
-    or_node(7, 0, [1], "UU", "move", 2, 8),
-    or_node(8, 2, [1, 2], "UU", "home", 0, None),
+    or_node(6, 2, [1, 2], "UT", "home", 0, None, cost=12.0),
+    or_node(7, 0, [1], "UU", "move", 2, 8, cost=100.0),
+    or_node(8, 2, [1, 2], "UU", "home", 0, None, cost=100.0),
 ]
 TINY: dict[str, Any] = {
     "version": 1,
     "graph": GRAPH,
-    "expected_cost": 60.0,
-    "lower_bound": 60.0,
+    "expected_cost": 63.0,
+    "lower_bound": 63.0,
     "solver": {"name": "by-hand", "expansions": 0, "states": 9, "seconds": 0.0},
     "root": 0,
     "nodes": NODES,

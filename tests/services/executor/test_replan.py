@@ -312,27 +312,27 @@ def test_replan_state_takes_the_near_node_of_the_blocked_hop() -> None:
 def test_replan_state_never_starts_at_a_target_not_yet_visited() -> None:
     # a hand-made policy whose first leg passes T1 (unvisited) on its way to T2
     def or_node(nid: int, at: int, visited: list[int], kind: str, to: int, via: list[int],
-                nxt: int | None) -> dict[str, Any]:  # fmt: skip
+                nxt: int | None, cost: float) -> dict[str, Any]:  # fmt: skip
         return {
             "id": nid,
             "kind": "or",
             "state": {"at": at, "visited": visited, "info": "A"},
-            "action": {"kind": kind, "to": to, "edge_id": -1, "cost": 0.0, "via": via},
+            "action": {"kind": kind, "to": to, "edge_id": -1, "cost": cost, "via": via},
             "next": nxt,
         }
 
     doc = {
         "version": 1,
         "graph": GRAPH,
-        "expected_cost": 0.0,
+        "expected_cost": 600.0,
         "lower_bound": 0.0,
         "solver": {"name": "hand", "expansions": 0, "states": 0, "seconds": 0.0},
         "root": 0,
         "nodes": [
-            or_node(0, 0, [], "move", 3, [1, 2], 1),
-            or_node(1, 3, [3], "move", 2, [], 2),
-            or_node(2, 2, [2, 3], "move", 4, [], 3),
-            or_node(3, 4, [2, 3, 4], "home", 0, [2, 1], None),
+            or_node(0, 0, [], "move", 3, [1, 2], 1, 200.0),
+            or_node(1, 3, [3], "move", 2, [], 2, 100.0),
+            or_node(2, 2, [2, 3], "move", 4, [], 3, 100.0),
+            or_node(3, 4, [2, 3, 4], "home", 0, [2, 1], None, 200.0),
         ],
     }
     w = Walker(Policy.from_dict(doc))

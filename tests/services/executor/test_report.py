@@ -341,7 +341,7 @@ def _corrupt(d: Path, what: str) -> str:
         return "no state.json"
     if what == "policy-changed":
         pol = Policy.load(d / "tiny.policy.json")
-        pol.expected_cost += 1.0
+        pol.solver["seconds"] += 1.0  # still a valid policy (a changed cost would not save)
         pol.save(d / "tiny.policy.json")
         return "sha256"
     if what == "policy-missing":
