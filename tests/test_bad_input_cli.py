@@ -129,6 +129,13 @@ def test_an_unknown_log_level_is_refused() -> None:
     refused(r, "log_level (--log-level) must be one of DEBUG, INFO", "got 'LOUD'")
 
 
+def test_the_webui_refuses_a_bad_log_level_before_making_its_token(tmp_path: Path) -> None:
+    state = tmp_path / "webui"
+    r = run_asv("run", "webui", "--log-level", "LOUD", "--state-dir", str(state), *nobody()[:2])
+    refused(r, "asv run webui:", "got 'LOUD'")
+    assert not state.exists() or not any(state.iterdir())  # no operator token written
+
+
 def _rates(cls: type, prefix: tuple[str, ...] = ()) -> list[tuple[str, ...]]:
     """The paths of every numeric ``*_hz`` field of a config dataclass and its sections."""
     out: list[tuple[str, ...]] = []

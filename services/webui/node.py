@@ -60,7 +60,7 @@ from common.messages import (
     VehicleStatus,
     Waterline,
 )
-from common.service import Service, ServiceConfig, run_service, service_argparser
+from common.service import Service, ServiceConfig, log_level, run_service, service_argparser
 from mission.policy import Policy, PolicyError
 from services.webui.app import Backend, create_app
 from services.webui.auth import TOKEN_FILE, OperatorToken, TokenError, load_or_create
@@ -298,12 +298,14 @@ def main(argv: list[str] | None = None) -> int:
     args, _ = ap.parse_known_args(argv)
     try:
         clock.configure()
+        if args.log_level:
+            log_level(args.log_level)
         cfg = load(WebuiConfig, args.config, _overrides(args))
-        token = load_or_create(cfg.token_path())
         if cfg.policy:
             Policy.load(cfg.policy)
         if cfg.tiles:
             MBTiles(cfg.tiles).close()
+        token = load_or_create(cfg.token_path())  # last: nothing written for a refusal
     except (clock.ClockError, ConfigError, TokenError, PolicyError, MBTilesError, OSError) as e:
         print(f"asv run webui: {e}", file=sys.stderr)
         return 2
