@@ -61,6 +61,12 @@ Rover/AP_Arming_Rover.cpp, libraries/GCS_MAVLink ``handle_set_mode`` /
   channels 1..16, except the thruster outputs ``motor_servo_channels``
   (ArduPilot refuses DO_SET_SERVO on channels assigned to a function) →
   FAILED.
+- Signing (ArduPilot's MAVLink 2 signing, ``GCS_Signing.cpp``): with
+  ``signing_key_file`` (the bridge's key file format, ``services.vehicle.signing``)
+  every packet sent is signed and every packet received must carry a valid signature,
+  except RADIO_STATUS / RADIO (which ArduPilot accepts unsigned from SiK radios);
+  rejected ones are counted in ``counters["unsigned"]`` / ``counters["bad_signature"]``
+  (not in ``"bad"``) and ignored. The key is configured, not set over the link.
 - Telemetry at configured rates: HEARTBEAT, SYS_STATUS, BATTERY_STATUS,
   GPS_RAW_INT (noisy fix: lat/lon 1e7 deg, eph = HDOP x 100, fix_type 3, or
   1 = NO_FIX with the last fixed position during an outage, as a connected
@@ -72,7 +78,8 @@ Simplified / not emulated: no parameters protocol, missions, GUIDED/AUTO,
 MANUAL_CONTROL, SET_MESSAGE_INTERVAL / REQUEST_DATA_STREAM (rates are fixed
 by config), STATUSTEXT, RC receiver and throttle failsafe, battery failsafe,
 EKF (GLOBAL_POSITION_INT is the sample as given, also during a GPS outage),
-throttle slew rate / MOT_THR_MAX, signing. Battery: open-circuit voltage
+throttle slew rate / MOT_THR_MAX, SETUP_SIGNING and ArduPilot's exemption of its USB
+channel (0) from signing. Battery: open-circuit voltage
 linear in state of charge from ``v_full`` (16.8 V, 4S) to ``v_empty``
 (13.2 V), no sag; power = idle + (full - idle) x mean(|left|, |right|),
 integrated in ``update``; current = power / voltage.
@@ -91,6 +98,12 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav2
 
 from common.geo import enu_yaw_to_compass_deg, enu_yaw_to_ned_yaw
+from services.vehicle.signing import (
+    ARDUPILOT_UNSIGNED_OK,
+    attach_mavlink2,
+    load_signing_key,
+    signature_failure,
+)
 
 MODE_NUMBERS = {"MANUAL": mav2.ROVER_MODE_MANUAL, "HOLD": mav2.ROVER_MODE_HOLD}
 MODE_NAMES = {v: k for k, v in MODE_NUMBERS.items()}
@@ -123,6 +136,7 @@ class AutopilotConfig:
     pilot_steer_type: int = 3  # PILOT_STEER_TYPE: 0 default (reversed when reversing), 3 unchanged
     arming_requires_fix: bool = False
     motor_servo_channels: tuple[int, ...] = (1, 3)  # SERVOn_FUNCTION = ThrottleLeft/Right
+    signing_key_file: str = ""  # the MAVLink 2 signing key (as the bridge's); "" = off
     rates_hz: dict[str, float] = field(
         default_factory=lambda: {
             "HEARTBEAT": 1.0,
@@ -177,27 +191,38 @@ class Autopilot:
 
     def __init__(self, cfg: AutopilotConfig | None = None) -> None:
         self.cfg = cfg or AutopilotConfig()
+        key_file = self.cfg.signing_key_file
+        key = load_signing_key(key_file, "AutopilotConfig.signing_key_file") if key_file else None
         self.conn = mavutil.mavlink_connection(
             self.cfg.endpoint,
             source_system=self.cfg.system_id,
             source_component=self.cfg.component_id,
         )
+        self.signing = key is not None
         # MAVLink 2 on this link regardless of how (or whether) pymavlink's global
         # dialect was chosen, without touching os.environ for other modules.
-        self.conn.mav = mav2.MAVLink(
-            self.conn, srcSystem=self.cfg.system_id, srcComponent=self.cfg.component_id
+        self.mav = attach_mavlink2(
+            self.conn,
+            self.cfg.system_id,
+            self.cfg.component_id,
+            key,
+            unsigned_ok=lambda mav, msg_id: msg_id in ARDUPILOT_UNSIGNED_OK,
         )
-        self.conn.mav.robust_parsing = True
-        self.conn.WIRE_PROTOCOL_VERSION = "2.0"
-        self.conn.first_byte = False  # no protocol auto-switching
-        self.mav = self.conn.mav
 
         self.armed = False
         self.mode = "MANUAL"
         self.link_down = False
         self.failsafe_active = False  # heartbeat loss in progress
         self.servo_events: list[tuple[float, int, int]] = []
-        self.counters = {"rx": 0, "ignored_sysid": 0, "bad": 0, "tx": 0, "dropped": 0}
+        self.counters = {
+            "rx": 0,
+            "ignored_sysid": 0,
+            "bad": 0,
+            "unsigned": 0,
+            "bad_signature": 0,
+            "tx": 0,
+            "dropped": 0,
+        }
 
         self._rc: dict[int, tuple[int, float]] = {}  # channel -> (pwm, time set)
         self._last_gcs_hb: float | None = None
@@ -235,7 +260,7 @@ class Autopilot:
                 self.counters["dropped"] += 1
                 continue
             if msg.get_type() == "BAD_DATA":
-                self.counters["bad"] += 1
+                self.counters[(signature_failure(msg) if self.signing else None) or "bad"] += 1
                 continue
             self.counters["rx"] += 1
             self._handle(msg, now)

@@ -55,6 +55,9 @@ class DevicesConfig:
     ping360_port: int = 12345
     ping1d_host: str = "127.0.0.1"
     ping1d_port: int = 12346
+    mavlink_signing_key_file: str = ""
+    """The autopilot's MAVLink 2 signing key (the vehicle bridge's ``signing_key_file``);
+    "" = unsigned."""
 
 
 @dataclass
@@ -124,7 +127,11 @@ class Simulation:
         self.ping1d: Ping1DEmulator | None = None
         dev = self.params.devices
         if dev.enabled:
-            self.autopilot = Autopilot(AutopilotConfig(endpoint=dev.mavlink_endpoint))
+            self.autopilot = Autopilot(
+                AutopilotConfig(
+                    endpoint=dev.mavlink_endpoint, signing_key_file=dev.mavlink_signing_key_file
+                )
+            )
             model = SonarModel(world, self.pose, SonarModelConfig(seed=self.params.seed))
             self.ping360 = Ping360Emulator(
                 model.ping360_fn, dev.ping360_host, dev.ping360_port, time_scale=time_scale

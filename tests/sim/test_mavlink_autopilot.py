@@ -210,13 +210,18 @@ def test_pilot_steer_type_and_deadzone_synthetic_time() -> None:
 # ------------------------------------------------------------------ failsafe
 
 
+def packets_read(ap: Autopilot) -> int:
+    """Every packet the autopilot has read, in exactly one counter each."""
+    c = ap.counters
+    return c["rx"] + c["dropped"] + c["bad"] + c["unsigned"] + c["bad_signature"]
+
+
 def read_all(ap: Autopilot, gcs: Gcs, now: float, timeout: float = 10.0) -> None:
     """Poll ``ap`` at the synthetic time ``now`` until it has read every packet ``gcs`` sent."""
 
     def done() -> bool:
         ap.poll(now)
-        c = ap.counters
-        return c["rx"] + c["dropped"] + c["bad"] >= gcs.sent
+        return packets_read(ap) >= gcs.sent
 
     assert wait_for(done, timeout), f"autopilot read not all {gcs.sent} packets: {ap.counters}"
 
@@ -383,10 +388,7 @@ def test_link_down_sends_nothing_and_drops_input(running) -> None:  # noqa: ANN0
     gcs.mav.command_long_send(1, 1, mav2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
     n_sent = gcs.sent
 
-    def read() -> int:
-        return ap.counters["rx"] + ap.counters["dropped"] + ap.counters["bad"]
-
-    assert wait_for(lambda: read() >= n_sent, timeout=10.0), "the ARM command was never read"
+    assert wait_for(lambda: packets_read(ap) >= n_sent, timeout=10.0), "ARM never read"
     assert not ap.armed
     assert ap.counters["dropped"] > dropped  # the command (and maybe our heartbeats)
     # Listen 1.2 s and until 3 more heartbeats were dropped (so the loop ran on for at
@@ -429,3 +431,40 @@ def test_gps_outage_telemetry_and_fix_arming_check(running) -> None:  # noqa: AN
     loop.nav = sample()
     gcs.recv("GPS_RAW_INT", cond=lambda m: m.fix_type == 3)
     assert gcs.command(mav2.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav2.MAV_RESULT_ACCEPTED
+
+
+# ------------------------------------------------------------------ signing
+
+
+def test_signing_as_ardupilot(tmp_path) -> None:  # noqa: ANN001
+    """With a key, only correctly signed packets count (RADIO_STATUS / RADIO may come
+    unsigned, as from a SiK radio); telemetry and acks are signed. Synthetic time."""
+    key, other = bytes(range(1, 33)), bytes(range(2, 34))
+    kf = tmp_path / "key"
+    kf.write_text(key.hex())
+    kf.chmod(0o600)
+    ap, gcs = make(signing_key_file=str(kf))
+    try:
+        assert ap.signing
+        arm = (1, 1, mav2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        gcs.heartbeat()
+        gcs.mav.command_long_send(*arm)  # unsigned: ignored
+        gcs.mav.radio_status_send(200, 190, 100, 0, 0, 0, 0)  # unsigned, admitted
+        read_all(ap, gcs, 0.0)
+        assert (ap.counters["unsigned"], ap.counters["rx"]) == (2, 1) and not ap.armed
+        gcs.conn.setup_signing(other, sign_outgoing=True)  # signed with the wrong key
+        gcs.mav.command_long_send(*arm)
+        read_all(ap, gcs, 0.0)
+        assert ap.counters["bad_signature"] == 1 and not ap.armed
+        gcs.conn.setup_signing(key, sign_outgoing=True)  # the right key
+        gcs.mav.command_long_send(*arm)
+        read_all(ap, gcs, 0.0)
+        assert ap.armed and ap.counters["rx"] == 2
+        ap.update(0.0, sample())
+        ack = gcs.recv("COMMAND_ACK")
+        hb = gcs.recv("HEARTBEAT")
+        assert ack._signed and hb._signed and ack.result == mav2.MAV_RESULT_ACCEPTED
+        assert gcs.mav.signing.goodsig_count >= 2 and gcs.mav.signing.badsig_count == 0
+    finally:
+        gcs.close()
+        ap.close()
