@@ -61,14 +61,29 @@ def pytest_configure(config: pytest.Config) -> None:
     # Only the controlling pytest process sets the mark; everything it starts inherits it.
     os.environ.setdefault(SESSION_MARK, uuid.uuid4().hex)
     # State (supervisor locks, generated credentials, services' default state folders) in a
-    # folder of this run's, never the user's ~/.local/state; children inherit it.
-    if not os.environ.get("ASVNAV_KEEP_STATE"):
-        import tempfile
+    # folder of this run's, never the user's ~/.local/state; children inherit it; removed
+    # at the end of the session.
+    import tempfile
 
-        os.environ["XDG_STATE_HOME"] = tempfile.mkdtemp(prefix="asvnav-test-state-")
+    global _STATE_HOME
+    _STATE_HOME = tempfile.mkdtemp(prefix="asvnav-test-state-")
+    os.environ["XDG_STATE_HOME"] = _STATE_HOME
+
+
+_STATE_HOME = ""
 
 
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    try:
+        _check_processes(session)
+    finally:
+        if _STATE_HOME:
+            import shutil
+
+            shutil.rmtree(_STATE_HOME, ignore_errors=True)
+
+
+def _check_processes(session: pytest.Session) -> None:
     mark = os.environ.get(SESSION_MARK)
     if not mark:
         return
