@@ -51,7 +51,8 @@ times in a row, each within ``stable_s`` of its start, is given up: the reason i
 the stack is stopped and :meth:`Supervisor.run` (``asv up``) returns 1. A service (a
 ``run = NAME`` child, or a ``cmd`` child named NAME) heard on ``health/NAME`` that falls
 silent for ``watchdog_s`` wall s (alive but hung) is killed and restarted, as systemd's
-``WatchdogSec`` would. One supervisor per vehicle id at a time: a second one is refused
+``WatchdogSec`` would (only while others are heard: a router outage restarts nobody). One
+supervisor per vehicle id at a time: a second one is refused
 (:class:`StackRunningError`; a lock file per vehicle in the supervisor's state folder,
 released by the kernel when its holder dies), and so is a stack whose router address is
 already taken.
@@ -506,6 +507,7 @@ class Supervisor:
         self._stop = threading.Event()
         self._lock_fd: int | None = None
         self._bus = None  # the watchdog's health subscription (common.bus.Bus)
+        self._heard_any = 0.0  # monotonic s of the latest health/* of anyone
 
     def child(self, name: str) -> Child:
         return next(c for c in self.children if c.spec.name == name)
@@ -575,6 +577,7 @@ class Supervisor:
         by_run = {c.spec.run or c.spec.name: c for c in self.children if c.spec.name != "router"}
 
         def heard(topic: str, m: Health) -> None:
+            self._heard_any = time.monotonic()
             c = by_run.get(topic.split("/", 1)[1])
             if c is not None and c.pid is not None and m.counters.get("pid") == c.pid:
                 c.heard = time.monotonic()  # this process's own beat, not its predecessor's
@@ -598,7 +601,10 @@ class Supervisor:
             if rc is None:
                 if now - c.started_at >= s.stable_s:
                     c.quick_failures = 0
-                if s.watchdog_s > 0 and c.heard and now - c.heard > s.watchdog_s:
+                # Silent while others (the router's own beat at least) are heard: hung. When
+                # nobody is heard (the router or this supervisor's link down) nobody is killed.
+                silent = now - c.heard > s.watchdog_s and self._heard_any - c.heard > s.watchdog_s
+                if s.watchdog_s > 0 and c.heard and silent:
                     log.error(
                         "%s: no health for %.0f s (hung?): killing it for a restart",
                         c.spec.name,

@@ -395,3 +395,24 @@ def test_a_hung_service_is_killed_and_restarted_by_the_watchdog(
         bus.close()
         up.send_signal(signal.SIGINT)
         up.wait(timeout=30)
+
+
+def test_a_router_outage_makes_the_watchdog_restart_nobody(tmp_path: Path, vehicle: str) -> None:
+    port = free_port()
+    up = start_up(write_stack(tmp_path, vehicle, port, stack_extra="watchdog_s = 2.0"))
+    bus, pids = ticker_pids(port, vehicle)
+    routers: list[int] = []
+    bus.subscribe("health/router", lambda h: routers.append(h.counters["pid"]), msg_type=Health)
+    try:
+        assert wait_for(lambda: pids and routers, timeout=20), "no heartbeats"
+        ticker, router = pids[-1], routers[-1]
+        os.kill(router, signal.SIGSTOP)  # nobody heard for 3x the watchdog's time
+        time.sleep(6.0)  # the outage itself (not a synchronisation)
+        os.kill(router, signal.SIGCONT)
+        n = len(pids)
+        assert wait_for(lambda: len(pids) >= n + 2, timeout=20), "no heartbeat after the outage"
+        assert set(pids[n:]) == {ticker}  # the same ticker: not killed for the router's silence
+    finally:
+        bus.close()
+        up.send_signal(signal.SIGINT)
+        up.wait(timeout=30)
