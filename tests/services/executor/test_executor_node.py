@@ -787,11 +787,15 @@ def test_after_a_link_outage_the_failsafes_hold_is_undone_with_manual(
     assert rig.node.counters.get("mode_requests", 0) == 0 and vehicle.requests == []
     status(T0 + 4.0, "MANUAL", link_ok=False)
     status(T0 + 9.0, "HOLD")  # back from the outage in the failsafe's HOLD
-    th = rig.node.mode_thread
-    assert th is not None
+    th = wait_or_fail(lambda: rig.node.mode_thread, 5.0, "the MANUAL request")
     th.join(5.0)
     assert [(r.op, r.mode) for r in vehicle.requests] == [("mode", "MANUAL")]
     status(T0 + 10.0, "MANUAL")
-    assert "mode_restored" in rig.kinds()
-    status(T0 + 20.0, "HOLD")  # the operator again, link up: no request
-    assert len(vehicle.requests) == 1
+    wait_or_fail(lambda: "mode_restored" in rig.kinds(), 5.0, "the mode_restored event")
+    # The operator again, link up (statuses 1 s apart: a gap over status_timeout_s would be
+    # an outage of its own): no request, once the node has seen that HOLD.
+    status(T0 + 11.0, "MANUAL")
+    status(T0 + 12.0, "HOLD")
+    wait_or_fail(lambda: rig.node.modewatch._mode == "HOLD", 5.0, "the HOLD status")
+    rig.step(T0 + 12.5)
+    assert len(vehicle.requests) == 1 and not rig.node.modewatch.outage
