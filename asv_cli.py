@@ -122,7 +122,7 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("quick", "full", "none"),
         default="quick",
         help="the mission the demo runs against the simulator: quick (start to T4 and back, "
-        "~10 min at 2x), full (the whole example lake, ~70 min at 2x) or none (the stack "
+        "~7.5 min at 2x), full (the whole example lake, about an hour at 2x) or none (the stack "
         "for --duration s)",
     )
     demo.add_argument(

@@ -156,7 +156,11 @@ def free_udp_port() -> int:
 class Loop:
     """Simulator + MAVLink + vehicle bridge classes + controller node, in lock-step."""
 
-    def __init__(self, world: World, seed: int, gains_file: Path) -> None:
+    def __init__(
+        self, world: World, seed: int, gains_file: Path, ctl: ControllerConfig | None = None
+    ) -> None:
+        """``ctl``: the controller's settings (default: ``ControllerConfig()``); its
+        ``gains_file`` is replaced by ``gains_file``."""
         self.sim = Simulation(world, SimParams(seed=seed, devices=DevicesConfig(enabled=False)))
         port = free_udp_port()
         self.ap = Autopilot(AutopilotConfig(endpoint=f"udpin:127.0.0.1:{port}"))
@@ -167,7 +171,8 @@ class Loop:
         o = world.origin
         self.origin = Origin(o.lat0, o.lon0, o.alt0)
         self.bus = Bus.memory()
-        self.ctl = ControllerNode(self.bus, ControllerConfig(gains_file=str(gains_file)))
+        cfg = dataclasses.replace(ctl or ControllerConfig(), gains_file=str(gains_file))
+        self.ctl = ControllerNode(self.bus, cfg)
         self.out: dict[str, Any] = {}
         self.ctl.publish = self._capture  # type: ignore[method-assign]
         self.t = 1_000_000.0  # clock seconds (stamps); any origin works

@@ -72,8 +72,10 @@ class MpcConfig:
     """Horizon steps."""
     h: float = 0.1
     """Step (s); the node runs at 1 / h Hz."""
-    q_pos: float = 20.0
-    """Weight on x and y error (1/m^2)."""
+    q_pos: float = 5.0
+    """Weight on x and y error (1/m^2). 5, not more: a higher weight buys centimetres of
+    cross-track with turn rate, whose differential thrust takes the room of the forward
+    thrust (``bench/controller_track.py``: with 20, 0.5–0.6 m/s of 0.8 on the demo's legs)."""
     q_yaw: float = 2.0
     """Weight on (unwrapped) heading error (1/rad^2)."""
     terminal_factor: float = 3.0
@@ -84,8 +86,8 @@ class MpcConfig:
     """Weight on omega - omega_ref ((s/rad)^2)."""
     s_dv: float = 20.0
     """Weight on the speed change per step."""
-    s_domega: float = 5.0
-    """Weight on the turn-rate change per step."""
+    s_domega: float = 20.0
+    """Weight on the turn-rate change per step (20: see ``q_pos``)."""
     v_min: float = -0.3
     """Lowest speed (m/s; negative = astern)."""
     v_max: float = 1.2

@@ -12,6 +12,9 @@ drive it) publishes exactly one ``control/cmd`` (v, omega) and one ``control/thr
   (:meth:`~.station.StationKeeper.hold_at`: driven to at the station speed if the boat is
   elsewhere; health ok, "holding station at (x, y) as asked": holding was asked for);
   else track;
+* :mod:`.pose_filter`: every ``nav/odom`` position is smoothed by dead reckoning from
+  its speed and heading (the GNSS error's fast part would otherwise be chased by the
+  MPC); everything below sees the filtered position;
 * :mod:`.prediction`: the pose predicted over the odometry's age plus
   ``actuation_delay_s`` (delay compensation);
 * :mod:`.reference` + :mod:`.mpc`: the reference along the path and one MPC solve;
@@ -39,6 +42,7 @@ from common.service import Service, ServiceConfig, Status, run_service
 from services.controller.evasive import EvasiveConfig, EvasiveManoeuvre
 from services.controller.gating import HOLD_POINT, Gate, gate
 from services.controller.mpc import MpcConfig, MpcController, MpcResult
+from services.controller.pose_filter import PoseFilter, PoseFilterConfig
 from services.controller.prediction import Pose, lag_s, predict
 from services.controller.reference import Polyline, Reference, sample_reference
 from services.controller.station import StationConfig, StationKeeper
@@ -70,6 +74,7 @@ class ControllerConfig(ServiceConfig):
     mpc: MpcConfig = field(default_factory=MpcConfig)
     evasive: EvasiveConfig = field(default_factory=EvasiveConfig)
     station: StationConfig = field(default_factory=StationConfig)
+    pose_filter: PoseFilterConfig = field(default_factory=PoseFilterConfig)
 
 
 class ControllerNode(Service):
@@ -109,6 +114,7 @@ class ControllerNode(Service):
         self.mpc = MpcController(cfg.mpc)
         self.evasive = EvasiveManoeuvre(cfg.evasive)
         self.station = StationKeeper(cfg.station)
+        self.pose_filter = PoseFilter(cfg.pose_filter)
         self._lock = threading.Lock()
         self._odom: Odom | None = None
         self._path: LocalPath | None = None
@@ -142,7 +148,8 @@ class ControllerNode(Service):
     # -- inputs (subscription threads) ---------------------------------------------
     def _on_odom(self, msg: Odom) -> None:
         with self._lock:
-            self._odom = msg
+            x, y = self.pose_filter.update(msg.stamp, msg.x, msg.y, msg.yaw, msg.v)
+            self._odom = replace(msg, x=x, y=y)
 
     def _on_path(self, msg: LocalPath) -> None:
         with self._lock:

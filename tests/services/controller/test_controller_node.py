@@ -303,3 +303,29 @@ def test_main_refuses_bad_config(tmp_path, capsys) -> None:  # noqa: ANN001
     bad.write_text("[mpc]\nK_typo = 3\n")
     assert main(["--config", str(bad)]) == 2
     assert "K_typo" in capsys.readouterr().err
+
+
+def test_the_position_filter_calms_the_steering_on_a_jittering_fix(
+    make_rig: Callable[..., Rig],
+) -> None:
+    """A boat moving east along the path at 0.8 m/s whose fix jitters across the track
+    (white, 0.15 m per sample): the commanded turn rate varies at most half as much with
+    the position filter as without it (services/controller/pose_filter.py)."""
+    from services.controller.pose_filter import PoseFilterConfig
+
+    jitter = np.random.default_rng(5).normal(0.0, 0.15, 120)
+    spread = {}
+    for enabled in (False, True):
+        r = make_rig(
+            ControllerConfig(vehicle_description=SIM, pose_filter=PoseFilterConfig(enabled=enabled))
+        )
+        omegas = []
+        for k, dy in enumerate(jitter):
+            t = 10.0 + 0.1 * k
+            if k % 5 == 0:
+                r.path(t, [[0.0, 0.0], [200.0, 0.0]])
+            r.odom(t, x=0.8 * 0.1 * k, y=float(dy), yaw=0.0, v=0.8)
+            r.step(t)
+            omegas.append(r.cmd[-1].omega)
+        spread[enabled] = float(np.std(omegas[20:]))
+    assert spread[True] < 0.5 * spread[False]
