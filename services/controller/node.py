@@ -15,6 +15,8 @@ drive it) publishes exactly one ``control/cmd`` (v, omega) and one ``control/thr
 * :mod:`.pose_filter`: every ``nav/odom`` position is smoothed by dead reckoning from
   its speed and heading (the GNSS error's fast part would otherwise be chased by the
   MPC); everything below sees the filtered position;
+* :mod:`.veering`: on a local path farther than 1 m from the executor's global path (the
+  planner going around an obstacle) the path speed is capped at 0.5 m/s;
 * :mod:`.prediction`: the pose predicted over the odometry's age plus
   ``actuation_delay_s`` (delay compensation);
 * :mod:`.reference` + :mod:`.mpc`: the reference along the path and one MPC solve;
@@ -47,6 +49,7 @@ from services.controller.prediction import Pose, lag_s, predict
 from services.controller.reference import Polyline, Reference, sample_reference
 from services.controller.station import StationConfig, StationKeeper
 from services.controller.thrust_model import ThrustGains, thrust_from_cmd
+from services.controller.veering import VeerConfig, is_detour
 from services.controller.vehicle_gains import gains_for, uncalibrated_message
 
 
@@ -75,6 +78,7 @@ class ControllerConfig(ServiceConfig):
     evasive: EvasiveConfig = field(default_factory=EvasiveConfig)
     station: StationConfig = field(default_factory=StationConfig)
     pose_filter: PoseFilterConfig = field(default_factory=PoseFilterConfig)
+    veer: VeerConfig = field(default_factory=VeerConfig)
 
 
 class ControllerNode(Service):
@@ -120,6 +124,8 @@ class ControllerNode(Service):
         self._path: LocalPath | None = None
         self._new_path = False
         self._speed_hint: float | None = None
+        self._global_points: np.ndarray | None = None
+        self._detour = False  # the local path leaves the global path (.veering)
         self._polyline: Polyline | None = None
         self._progress: float | None = None
         self._mode = ""
@@ -155,10 +161,25 @@ class ControllerNode(Service):
         with self._lock:
             self._path = msg
             self._new_path = True
+            self._update_detour()
 
     def _on_global(self, msg: GlobalPath) -> None:
         with self._lock:
             self._speed_hint = float(msg.speed_hint)
+            pts = np.asarray(msg.points, float).reshape(-1, 2)
+            if self._global_points is None or not np.array_equal(pts, self._global_points):
+                self._global_points = pts
+                self._update_detour()
+
+    def _update_detour(self) -> None:
+        """(Under the lock.) Whether the local path is a detour from the global path."""
+        was = self._detour
+        path = self._path
+        self._detour = path is not None and is_detour(
+            path.points, self._global_points, self.cfg.veer
+        )
+        if self._detour and not was:
+            self.count("veer_paths")
 
     # -- the control step ---------------------------------------------------------------
     def _tick(self) -> None:
@@ -232,6 +253,10 @@ class ControllerNode(Service):
             return Gate("hold", "local path empty"), None
         c = self.cfg.mpc
         speed = float(np.clip(self.cfg.default_speed if hint is None else hint, 0.0, c.v_max))
+        with self._lock:
+            detour = self._detour
+        if detour:
+            speed = min(speed, self.cfg.veer.speed_mps)
         ref = sample_reference(
             self._polyline,
             pose.x,

@@ -329,3 +329,25 @@ def test_the_position_filter_calms_the_steering_on_a_jittering_fix(
             omegas.append(r.cmd[-1].omega)
         spread[enabled] = float(np.std(omegas[20:]))
     assert spread[True] < 0.5 * spread[False]
+
+
+def test_a_detour_from_the_global_path_is_driven_at_the_veer_speed(rig: Rig) -> None:
+    """The executor asks 0.8 m/s along an eastward global path. A local path on it is
+    tracked at up to 0.8 m/s; one bulging 3 m north of it (the planner going around an
+    obstacle) at no more than the 0.5 m/s veer speed."""
+    glob = [[0.0, 0.0], [100.0, 0.0]]
+    bulge = [[0.0, 0.0], [20.0, 3.0], [40.0, 0.0], [100.0, 0.0]]
+    top = {}
+    for name, local in (("on", glob), ("detour", bulge)):
+        speeds = []
+        for k in range(60):
+            t = 100.0 * (name == "detour") + 10.0 + 0.1 * k
+            if k % 5 == 0:
+                rig.speed_hint(t, glob, 0.8)
+                rig.path(t, local)
+            rig.odom(t, x=0.0, y=0.0, yaw=0.0, v=0.8)
+            rig.step(t)
+            speeds.append(rig.cmd[-1].v)
+        top[name] = max(speeds[-20:])  # after the rate limits let the speed settle
+    assert top["on"] > 0.7
+    assert top["detour"] <= 0.5 + 1e-6
