@@ -13,6 +13,9 @@ offers; the one module above every package (``common/`` imports nothing above it
     asv planner ...                        one offline local plan        (services.planner.cli)
     asv executor report STATE_DIR          the mission report            (services.executor.cli)
     asv tiles build|fetch ...              dashboard base-map tiles      (offline.tiles.cli)
+    asv record [-o DIR] [--topics K...]    the bus into MCAP (= asv run recorder)
+    asv replay FILE.mcap [--scale N] ...   a log back onto the bus       (services.recorder.replay)
+    asv log summary|track|export ...       recorded logs                 (services.recorder.cli)
     asv mission report STATE_DIR           the same (the issue's name; ALIASES)
     asv mission run POLICY --sim ...       a whole mission against the sim (sim.mission)
     asv demo                               the main job (see README)
@@ -39,8 +42,10 @@ SERVICES = (
     "controller",
     "vehicle",
     "webui",
+    "recorder",
 )
-# `asv GROUP ...` → MODULE.main(argv): each package's own tool group, imported when asked for.
+# `asv GROUP ...` → MODULE.main(argv) (or MODULE:FUNCTION(argv)): each package's own tool
+# group, imported when asked for.
 GROUPS = {
     "mission": ("mission.cli", "offline mission planning: water, build, solve, show, bench, eval"),
     "sim": ("sim.cli", "simulator tools: render frames; run a mission (asv mission run)"),
@@ -50,6 +55,12 @@ GROUPS = {
     "planner": ("services.planner.cli", "local planner: one offline plan"),
     "executor": ("services.executor.cli", "policy executor: the mission report of a state dir"),
     "tiles": ("offline.tiles.cli", "base-map tiles for the dashboard: build from a GeoTIFF, fetch"),
+    "record": (
+        "services.recorder.node:record_main",
+        "record the bus into MCAP files (asv run recorder)",
+    ),
+    "replay": ("services.recorder.replay", "put a recorded MCAP log back onto the bus"),
+    "log": ("services.recorder.cli", "recorded logs: summary, track (GPX/GeoJSON/PNG), Foxglove"),
 }
 
 # `asv GROUP SUB ...` served by another group's module: `mission/` may not import a service
@@ -300,7 +311,8 @@ def main(argv: list[str] | None = None) -> int:
     if len(argv) >= 2 and (argv[0], argv[1]) in ALIASES:
         argv = [ALIASES[(argv[0], argv[1])], *argv[1:]]
     if argv and argv[0] in GROUPS:
-        return int(importlib.import_module(GROUPS[argv[0]][0]).main(argv[1:]) or 0)
+        module, _, fn = GROUPS[argv[0]][0].partition(":")
+        return int(getattr(importlib.import_module(module), fn or "main")(argv[1:]) or 0)
     args = build_parser().parse_args(argv)
     try:
         clock.configure()

@@ -26,8 +26,9 @@ A node is constructed with a ``Bus``, so tests hand several nodes one shared
 ``Bus.memory()`` and drive them without processes.
 
 Declared inputs and outputs (as dora-rs nodes declare theirs): every service names, as
-class attributes mapping a key (under ``asv/<vehicle>/``; ``*`` matches one segment)
-to its message type, what it ``inputs`` (subscribes to), ``outputs`` (publishes; its own
+class attributes mapping a key (under ``asv/<vehicle>/``; ``*`` matches one segment, ``**``
+any number: the recorder's one input ``**`` → ``Message``, subscribed ``raw``) to its
+message type, what it ``inputs`` (subscribes to), ``outputs`` (publishes; its own
 ``health/<name>`` is implicit), ``serves`` (queryables it answers, request type) and
 ``calls`` (queryables it queries). The runtime refuses to wire an undeclared key
 (``UndeclaredKeyError``), so the declarations are what the node really does;
@@ -118,10 +119,25 @@ class UndeclaredKeyError(RuntimeError):
 
 
 def key_matches(pattern: str, key: str) -> bool:
-    """True when ``key`` matches ``pattern`` segment by segment (``*`` = one segment)."""
+    """True when ``key`` matches ``pattern`` segment by segment (``*`` = one segment, ``**``
+    = any number of segments, as in Zenoh: the recorder's input ``**`` is every key)."""
     pat, parts = pattern.split("/"), key.split("/")
-    return len(pat) == len(parts) and all(
-        p == k or (p == "*" and k != "") for p, k in zip(pat, parts, strict=True)
+    if "**" not in pat:
+        return len(pat) == len(parts) and all(
+            p == k or (p == "*" and k != "") for p, k in zip(pat, parts, strict=True)
+        )
+    return _match_segments(pat, parts)
+
+
+def _match_segments(pat: list[str], parts: list[str]) -> bool:
+    if not pat:
+        return not parts
+    if pat[0] == "**":
+        return any(_match_segments(pat[1:], parts[i:]) for i in range(len(parts) + 1))
+    return (
+        bool(parts)
+        and (pat[0] == parts[0] or (pat[0] == "*" and parts[0] != ""))
+        and (_match_segments(pat[1:], parts[1:]))
     )
 
 
@@ -188,9 +204,16 @@ class Service:
         """Release resources (called once from ``stop``)."""
 
     # -- wiring -----------------------------------------------------------------
-    def subscribe(self, topic: str, callback: Callable[..., None], **kw: Any) -> Subscription:
+    def subscribe(
+        self, topic: str, callback: Callable[..., None], *, raw: bool = False, **kw: Any
+    ) -> Subscription:
+        """A declared input (``Bus.subscribe``); ``raw=True``: undecoded,
+        ``callback(suffix, payload_bytes)`` (``Bus.subscribe_raw``: the recorder's ``**``)."""
         self._declared("inputs", topic)
-        sub = self.bus.subscribe(topic, callback, **kw)
+        if raw:
+            sub = self.bus.subscribe_raw(topic, callback, **kw)
+        else:
+            sub = self.bus.subscribe(topic, callback, **kw)
         self._subs.append(sub)
         return sub
 

@@ -25,6 +25,7 @@ import sqlite3
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -128,6 +129,28 @@ def tile_mosaic(
     finally:
         if mb is not tiles:
             mb.close()
+
+
+def draw_base_map(
+    ax: Any, tiles: str | Path | MBTiles, origin: Origin | Sequence[float], box: Sequence[float]
+) -> None:
+    """Draw :func:`tile_mosaic` of ``box`` (ENU m about ``origin``) on the matplotlib axes
+    ``ax`` under everything (zorder 0), with its attribution in the lower right corner.
+    TileMapError as :func:`tile_mosaic` (nothing drawn)."""
+    tm = tile_mosaic(tiles, origin, box)
+    ax.imshow(tm.image, extent=tm.extent, zorder=0, interpolation="bilinear")
+    if tm.attribution:
+        ax.text(
+            0.995,
+            0.005,
+            tm.attribution,
+            transform=ax.transAxes,
+            ha="right",
+            va="bottom",
+            fontsize=6,
+            zorder=12,
+            bbox={"boxstyle": "square,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.7},
+        )
 
 
 def _mosaic(mb: MBTiles, o: Origin, wsen: tuple[float, ...], max_px: int) -> TileMap:

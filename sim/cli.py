@@ -128,7 +128,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--tiles", type=Path, default=None, help="base map (.mbtiles) for the dashboard and report"
     )
     m.add_argument(
-        "--record", action="store_true", help="record the bus (needs the recorder: issue 23)"
+        "--record", action="store_true", help="record the whole bus into REPORT/log (MCAP)"
     )
     a = ap.parse_args(argv)
     if a.cmd == "run":
@@ -161,13 +161,6 @@ def cmd_run(a: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 2
-    if a.record:
-        print(
-            "asv mission run: --record needs the MCAP recorder (`asv record`, issue 23), "
-            "which is not built yet",
-            file=sys.stderr,
-        )
-        return 2
     if a.tiles is not None and not a.tiles.is_file():
         print(f"asv mission run: --tiles {a.tiles}: no such file", file=sys.stderr)
         return 2
@@ -188,6 +181,7 @@ def cmd_run(a: argparse.Namespace) -> int:
             timeout_s=a.timeout,
             dashboard=a.dashboard,
             tiles=a.tiles,
+            record=a.record,
         )
     except MissionRunError as e:
         print(f"asv mission run: {e}", file=sys.stderr)

@@ -220,11 +220,13 @@ def mission_stack(
     dashboard: str | None = None,
     tiles: str | Path | None = None,
     sim_args: Sequence[str] = (),
+    record_dir: Path | None = None,
 ) -> SimStack:
     """The :class:`SimStack` a mission runs on: the executor and the webui given
     ``policy``, the executor's state in ``state_dir`` (the webui's in ``state_dir/webui``),
     the dashboard on ``dashboard`` with base map ``tiles``; ``camera`` None = on when
-    perception runs; ``sim_args`` for ``asv run sim`` (e.g. ``--trace FILE``)."""
+    perception runs; ``sim_args`` for ``asv run sim`` (e.g. ``--trace FILE``); ``record_dir``:
+    the recorder too (``asv run recorder -o record_dir``: the whole bus into MCAP)."""
     cam = any(s in CAMERA_USERS for s in services) if camera is None else camera
     args: dict[str, list[str]] = {
         "executor": ["--policy", str(policy), "--state-dir", str(state_dir)],
@@ -235,6 +237,9 @@ def mission_stack(
         args["webui"] += ["--listen", dashboard]
     if tiles:
         args["webui"] += ["--tiles", str(Path(tiles).resolve())]
+    if record_dir is not None:
+        services = (*[s for s in services if s != "recorder"], "recorder")
+        args["recorder"] = ["-o", str(Path(record_dir).resolve())]
     return SimStack(scenario, services=services, time_scale=time_scale, camera=cam, args=args)
 
 
@@ -251,11 +256,13 @@ def run_mission(
     dashboard: str | None = None,
     tiles: str | Path | None = None,
     out: TextIO = sys.stderr,
+    record: bool = False,
 ) -> RunResult:
     """Run ``policy`` against the simulator (see the module docstring). ``camera`` None =
     on when perception runs. ``timeout_s`` None = three times the policy's expected
     distance at 0.45 m/s plus 120 clock s per target, in wall s. ``dashboard``: the
-    webui's HOST:PORT (default a free loopback port); ``tiles`` its base map. Raises
+    webui's HOST:PORT (default a free loopback port); ``tiles`` its base map; ``record``:
+    the recorder records the whole bus into ``report_dir/log`` (MCAP). Raises
     :class:`MissionRunError` when the stack cannot start or the run times out (the
     report is written all the same)."""
     from services.executor.report import write_report
@@ -268,11 +275,15 @@ def run_mission(
     if timeout_s is None:
         clock_s = pol.expected_cost / 0.45 + 120.0 * n_targets
         timeout_s = 3.0 * clock_s / time_scale + 120.0
+    record_dir = report_dir / "log" if record else None
     stack = mission_stack(policy, report_dir, scenario, time_scale, services, camera,
-                          dashboard, tiles)  # fmt: skip
+                          dashboard, tiles, record_dir=record_dir)  # fmt: skip
+    services = stack.services  # the recorder among them when recording
     t0 = time.monotonic()
     log_path = report_dir / "stack.log"
     print(f"the stack's logs: {log_path}", file=out, flush=True)
+    if record_dir is not None:
+        print(f"recording the bus into {record_dir} (asv log summary FILE)", file=out, flush=True)
     with (
         log_path.open("a", encoding="utf-8") as logf,
         contextlib.redirect_stderr(logf),  # the supervisor relays the children's lines here

@@ -76,6 +76,7 @@ def test_every_declared_dependency_is_imported_somewhere() -> None:
     runtime = {_name(r) for k, v in extras.items() if k not in ("test", "all") for r in v}
     runtime |= {_name(r) for r in PYPROJECT["dependencies"]}
     # onnx: torch.onnx.export loads it (asv perception export); onnxruntime: the export's
-    # check; websockets: uvicorn's WebSocket protocol (ws="websockets" in the webui).
-    unused = sorted(runtime - used - {"onnx", "onnxruntime", "websockets"})
+    # check; websockets: uvicorn's WebSocket protocol (ws="websockets" in the webui);
+    # zstandard: the mcap library's zstd chunks (mcap imports it, the recorder does not).
+    unused = sorted(runtime - used - {"onnx", "onnxruntime", "websockets", "zstandard"})
     assert not unused, f"declared but never imported: {unused}"

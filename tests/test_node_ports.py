@@ -13,7 +13,7 @@ import pytest
 
 import asv_cli
 from common.bus import Bus
-from common.messages import ControlCmd, Odom, Thrust, type_for_topic
+from common.messages import ControlCmd, Message, Odom, Thrust, type_for_topic
 from common.service import Service, UndeclaredKeyError, key_matches
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -69,10 +69,17 @@ def test_every_built_process_has_a_node_class() -> None:
     assert {"vehicle", "controller", "perception", "sonar", "mapper", "sim"} <= set(IDS)
 
 
+def recorded_everything(kind: str, key: str, cls: type) -> bool:
+    """The recorder's one input: every key (``**``, any message: it stores raw payloads)."""
+    return kind == "inputs" and "**" in key.split("/") and cls is Message
+
+
 @pytest.mark.parametrize("node", NODES, ids=IDS)
 def test_declared_types_are_the_keys_message_types(node: type[Service]) -> None:
     for kind, ports in node.ports().items():
         for key, cls in ports.items():
+            if recorded_everything(kind, key, cls):
+                continue
             assert type_for_topic(key) is cls, f"{node.name} {kind} {key}: {cls.__name__}"
 
 
@@ -80,8 +87,10 @@ def test_declared_types_are_the_keys_message_types(node: type[Service]) -> None:
 def test_declared_keys_are_in_the_projects_topic_table_with_that_type(
     node: type[Service],
 ) -> None:
-    for ports in node.ports().values():
+    for kind, ports in node.ports().items():
         for key, cls in ports.items():
+            if recorded_everything(kind, key, cls):
+                continue
             cell = lookup(PROJECT, key)
             assert cell is not None, f"{node.name}: {key} is not in docs/architecture.md"
             assert cls.__name__ in cell, f"{key}: table says {cell!r}, node {cls.__name__}"

@@ -95,7 +95,7 @@ import numpy as np
 
 from common.fileio import atomic_target, atomic_write_json, atomic_write_text, read_if_exists
 from common.mbtiles import MBTiles
-from common.tilemap import TileMapError, tile_mosaic
+from common.tilemap import TileMapError, draw_base_map
 from mission.evaluate import initial_info, privileged_cost
 from mission.graph import MissionGraph
 from mission.policy import Policy, PolicyError
@@ -698,23 +698,9 @@ def _base_map(ax: Any, g: MissionGraph, tiles: str | Path | MBTiles, box: list[f
         return
     o = g.origin
     try:
-        tm = tile_mosaic(tiles, (o["lat0"], o["lon0"], o.get("alt0", 0.0)), box)
+        draw_base_map(ax, tiles, (o["lat0"], o["lon0"], o.get("alt0", 0.0)), box)
     except TileMapError as e:
         log.warning("report.png without the base map: %s", e)
-        return
-    ax.imshow(tm.image, extent=tm.extent, zorder=0, interpolation="bilinear")
-    if tm.attribution:
-        ax.text(
-            0.995,
-            0.005,
-            tm.attribution,
-            transform=ax.transAxes,
-            ha="right",
-            va="bottom",
-            fontsize=6,
-            zorder=12,
-            bbox={"boxstyle": "square,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.7},
-        )
 
 
 def figure(

@@ -78,14 +78,21 @@ def test_atom_stack_routes_the_boat() -> None:
     assert hosts[0] == "127.0.0.1" and s.router == router_listen(st)[0]
     assert len(hosts) == 3 and all(ipaddress.ip_address(h).is_private for h in hosts)
     runs = {p.run for p in st.process}
-    assert runs == {"vehicle", "sonar", "mapper", "planner", "controller", "executor", "webui"}
+    assert runs == {
+        "vehicle",
+        "sonar",
+        "mapper",
+        "planner",
+        "controller",
+        "executor",
+        "webui",
+        "recorder",
+    }
     by = {p.run: p for p in st.process}
     assert arg_value(by["vehicle"].args, "--url")
     assert arg_value(by["sonar"].args, "--ping360") and arg_value(by["sonar"].args, "--ping1d")
     webui = arg_value(by["webui"].args, "--listen")
     assert webui is not None and webui.rpartition(":")[0] in hosts  # the Wi-Fi address
-    text = (STACKS / "atom.toml").read_text()
-    assert "recorder" in text and "issue 23" in text  # the commented-out recorder
     # The router gets one --listen per endpoint.
     (router,) = [c for c in Supervisor(st).children if c.spec.name == "router"]
     assert [router.argv[i + 1] for i, a in enumerate(router.argv) if a == "--listen"] == s.listen

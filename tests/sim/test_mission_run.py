@@ -12,7 +12,7 @@ from support.helpers import run_asv, wait_for
 
 from common.bus import Bus
 from common.messages import ExecutorState, Health, SimTruth
-from sim.mission import MissionWatch
+from sim.mission import SERVICES, MissionWatch, mission_stack
 
 
 def test_mission_run_refuses_bad_input_before_starting_anything(tmp_path: Path) -> None:
@@ -31,8 +31,6 @@ def test_mission_run_refuses_bad_input_before_starting_anything(tmp_path: Path) 
     assert r.returncode == 2 and "no.toml" in r.stderr
     r = run_asv("mission", "run", str(good), "--report", str(tmp_path / "r"))
     assert r.returncode == 2 and "only --sim" in r.stderr
-    r = run_asv("mission", "run", str(good), "--sim", "--record")
-    assert r.returncode == 2 and "recorder" in r.stderr
     r = run_asv("mission", "run", str(good), "--sim", "--tiles", str(tmp_path / "no.mbtiles"))
     assert r.returncode == 2 and "no.mbtiles" in r.stderr
     assert not (tmp_path / "r").exists()
@@ -70,3 +68,13 @@ def test_the_watch_reports_progress_and_the_end() -> None:
         assert w.wait_truth(lambda t: math.hypot(t.x, t.y) == 5.0, 5.0)
     finally:
         bus.close()
+
+
+def test_recording_adds_the_recorder_writing_into_the_given_folder(tmp_path: Path) -> None:
+    policy = write_policy(tmp_path / "p.policy.json", tiny())
+    plain = mission_stack(policy, tmp_path / "state")
+    assert "recorder" not in plain.services
+    st = mission_stack(policy, tmp_path / "state", record_dir=tmp_path / "log")
+    assert st.services == (*SERVICES, "recorder")
+    spec = {p.name: p for p in st.stack(tmp_path).process}["recorder"]
+    assert spec.run == "recorder" and spec.args == ["-o", str((tmp_path / "log").resolve())]
