@@ -291,7 +291,7 @@ def _num(x: float | None, fmt: str = ".1f") -> str:
 
 def _clock(t: float) -> str:
     """Seconds as ``h:mm:ss.s`` (``mm:ss.s`` under an hour)."""
-    m, s = divmod(t, 60.0)
+    m, s = divmod(round(t, 1), 60.0)  # rounded first: 59.97 s is 01:00.0, not 00:60.0
     h, m = divmod(int(m), 60)
     return f"{h}:{m:02d}:{s:04.1f}" if h else f"{m:02d}:{s:04.1f}"
 

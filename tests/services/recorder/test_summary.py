@@ -198,3 +198,11 @@ def test_non_finite_sample_data_becomes_null_in_json() -> None:
     d = json.loads(json.dumps(s.to_dict(), allow_nan=False))
     assert d["samples"][0]["depth_m"] is None and d["samples"][0]["distance_m"] is None
     assert "T1 at 45.000000, -75.000000" in format_text(s)
+
+
+def test_times_are_written_as_minutes_and_seconds_without_a_sixtieth_second() -> None:
+    from services.recorder.summary import _clock
+
+    assert _clock(59.97) == "01:00.0"
+    assert _clock(75.44) == "01:15.4"
+    assert _clock(3661.04) == "1:01:01.0"
