@@ -101,12 +101,24 @@ class Track:
     origin_source: str | None
     graph: Mapping[str, Any] | None = None
 
-    def length_m(self) -> float:
-        """Length of the ENU polyline of the fixes, metres."""
+    def length_m(self, min_step_m: float = 1.0, bin_s: float = 1.0) -> float:
+        """Distance travelled along the fixes, metres: the fixes averaged per ``bin_s``
+        seconds of log time, then a mean counted once it is at least ``min_step_m`` from
+        the last counted one (10 Hz fixes jittering by decimetres would otherwise add up
+        to far more than the boat moved)."""
         if len(self.fixes) < 2:
             return 0.0
-        xy = np.array([(f.x, f.y) for f in self.fixes])
-        return float(np.hypot(*np.diff(xy, axis=0).T).sum())
+        t = np.array([f.t_ns for f in self.fixes], dtype=np.int64)
+        xy = np.array([(f.x, f.y) for f in self.fixes], float)
+        _, inv = np.unique(t // int(bin_s * 1e9), return_inverse=True)
+        n = np.bincount(inv)
+        means = np.column_stack([np.bincount(inv, w) / n for w in xy.T])
+        total, last = 0.0, means[0]
+        for p in means[1:]:
+            d = float(np.hypot(*(p - last)))
+            if d >= min_step_m:
+                total, last = total + d, p
+        return total
 
 
 # --------------------------------------------------------------------------- building

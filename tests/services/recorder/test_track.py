@@ -245,3 +245,20 @@ def test_non_finite_sample_data_is_dropped_or_nulled() -> None:
     assert s.name == "B" and s.props["depth_m"] is None
     json.dumps(to_geojson(tr), allow_nan=False)
     assert gpxpy.parse(to_gpx(tr)).waypoints
+
+
+def test_fixes_jittering_at_rest_add_no_distance() -> None:
+    """10 Hz fixes of a boat at rest jittering by 0.3 m (40 s of them) add < 1 m; then
+    10 m east at 0.5 m/s count as 10 m within a metre."""
+    from services.recorder.track import Fix, Track
+
+    rng = np.random.default_rng(2)
+    jit = rng.normal(0.0, 0.3, (400, 2))
+    east = [(0.05 * k, 0.0) for k in range(1, 201)]
+    pts = [(float(x), float(y)) for x, y in jit] + east
+    fixes = [
+        Fix(t_ns=i * 100_000_000, lat=0.0, lon=0.0, x=x, y=y, fix_ok=True)
+        for i, (x, y) in enumerate(pts)
+    ]
+    assert Track(None, fixes[:400], [], [], None, None).length_m() < 1.0
+    assert 9.0 <= Track(None, fixes, [], [], None, None).length_m() <= 11.0
