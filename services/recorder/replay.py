@@ -351,16 +351,22 @@ def describe(fi: FileInfo) -> str:
     return f"{fi.messages} messages, {len(fi.channels)} channels, {dur:.1f} s ({state})"
 
 
-def _on_sigterm(stop: threading.Event) -> object:
-    """SIGTERM sets ``stop`` (main thread only); the previous handler, to restore."""
+def _on_sigterm(stop: threading.Event) -> dict[int, object] | None:
+    """SIGINT and SIGTERM set ``stop`` (main thread only); the previous handlers, to
+    restore. Both explicitly: a process started in the background by a shell inherits
+    SIGINT ignored, and Python then raises no KeyboardInterrupt."""
     if threading.current_thread() is not threading.main_thread():
         return None
-    return signal.signal(signal.SIGTERM, lambda _s, _f: stop.set())
+    return {
+        sig: signal.signal(sig, lambda _s, _f: stop.set())
+        for sig in (signal.SIGINT, signal.SIGTERM)
+    }
 
 
-def _restore(old: object) -> None:
+def _restore(old: dict[int, object] | None) -> None:
     if old is not None and threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, old)  # type: ignore[arg-type]
+        for sig, handler in old.items():
+            signal.signal(sig, handler)  # type: ignore[arg-type]
 
 
 if __name__ == "__main__":
