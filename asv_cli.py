@@ -9,6 +9,7 @@ offers; the one module above every package (``common/`` imports nothing above it
     asv sim ...                            simulator tools               (sim.cli)
     asv perception ...                     train, eval, audit, export    (offline.perception.cli)
     asv controller ...                     thrust-model calibration      (offline.controller.cli)
+    asv camera calibrate IMAGES ...        stereo calibration            (offline.camera.cli)
     asv map ...                            occupancy grid: PNG and .npz  (services.mapper.cli)
     asv planner ...                        one offline local plan        (services.planner.cli)
     asv executor report STATE_DIR          the mission report            (services.executor.cli)
@@ -43,6 +44,7 @@ SERVICES = (
     "vehicle",
     "webui",
     "recorder",
+    "camera",
 )
 # `asv GROUP ...` → MODULE.main(argv) (or MODULE:FUNCTION(argv)): each package's own tool
 # group, imported when asked for.
@@ -50,6 +52,7 @@ GROUPS = {
     "mission": ("mission.cli", "offline mission planning: water, build, solve, show, bench, eval"),
     "sim": ("sim.cli", "simulator tools: render frames; run a mission (asv mission run)"),
     "perception": ("offline.perception.cli", "water segmentation: train, eval, audit, export"),
+    "camera": ("offline.camera.cli", "stereo camera: calibrate from checkerboard pairs"),
     "controller": ("offline.controller.cli", "thrust-model calibration against a boat or the sim"),
     "map": ("services.mapper.cli", "occupancy grid: snapshot to PNG and .npz"),
     "planner": ("services.planner.cli", "local planner: one offline plan"),

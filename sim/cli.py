@@ -1,6 +1,8 @@
 """``asv sim ...``: simulator tools.
 
     asv sim render [--scenario FILE] [--n N] [--seed S] [--near-shore F] -o DIR
+    asv sim stereo [--scenario FILE] [--n N] [--seed S] [--pose X,Y,YAW_DEG] [--fps F]
+                -o FILE.mkv|DIR        (a side-by-side recording: :mod:`sim.stereo_video`)
     asv sim run POLICY --sim [--scenario FILE] [--time-scale N] [--report DIR]
                 [--dashboard HOST:PORT] [--services a,b,...] [--timeout S] [--tiles F]
                 (also ``asv mission run``: :mod:`sim.mission`)
@@ -13,6 +15,9 @@ image), and ``frames.json`` (pose and camera intrinsics per frame). Every file i
 written atomically; a bad scenario (its file, or a lake that cannot be built from it: a
 missing graph, an ``[edges]`` id out of range, ...) or flag is refused (exit 2, one line)
 before anything is written.
+
+``stereo`` writes a side-by-side stereo recording (a lossless video, or a folder of
+``sbs_NNNN.png``) and the poses beside it, for ``asv run camera --source``.
 """
 
 from __future__ import annotations
@@ -40,6 +45,7 @@ RENDER_FLAGS: dict[str, Bounds] = {
     "--n": {"ge": 1, "integer": True},
     "--near-shore": {"ge": 0, "le": 1},
 }
+STEREO_FLAGS: dict[str, Bounds] = {"--n": {"ge": 1, "integer": True}, "--fps": {"gt": 0}}
 MISSION_FLAGS: dict[str, Bounds] = {
     "--time-scale": {"gt": 0, "le": 16},
     "--timeout": {"gt": 0},
@@ -108,6 +114,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--near-shore", type=float, default=0.5, help="fraction of near-shore poses")
     r.add_argument("-o", "--out", type=Path, required=True, help="output folder")
+    st = sub.add_parser("stereo", help="write a side-by-side stereo video or image sequence")
+    st.add_argument("--scenario", default=None, help="scenario TOML (default: bundled example)")
+    st.add_argument("--n", type=int, default=50, help="number of frames")
+    st.add_argument("--seed", type=int, default=0, help="seed of the near-shore poses")
+    st.add_argument("--pose", default=None, help="X,Y,YAW_DEG (ENU m, deg): a still boat, n times")
+    st.add_argument("--fps", type=float, default=5.0, help="frame rate written into a video")
+    st.add_argument("-o", "--out", type=Path, required=True, help=".mkv/.avi/.mp4 or a folder")
     m = sub.add_parser("run", help="execute a policy against the simulator (asv mission run)")
     m.add_argument("policy", type=Path, help="policy file (*.policy.json)")
     m.add_argument("--sim", action="store_true", help="against the simulator (the only way yet)")
@@ -133,6 +146,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     a = ap.parse_args(argv)
     if a.cmd == "run":
         return cmd_run(a)
+    if a.cmd == "stereo":
+        return cmd_stereo(a)
     try:
         check_flags(a, RENDER_FLAGS)
         world = build_world(load_scenario(a.scenario))  # a lake that cannot be built: refused
@@ -141,6 +156,43 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     doc = render(a.scenario, a.n, a.out, a.seed, a.near_shore, world=world)
     print(f"wrote {len(doc['frames'])} frames to {a.out}", file=sys.stderr)
+    return 0
+
+
+def parse_pose(text: str) -> tuple[float, float, float]:
+    """``X,Y,YAW_DEG`` → (x m, y m, yaw rad); ValueError naming the text."""
+    parts = text.split(",")
+    try:
+        x, y, yaw = (float(p) for p in parts)
+    except ValueError:
+        raise ValueError(f"--pose {text!r}: expected X,Y,YAW_DEG (three numbers)") from None
+    if not all(np.isfinite((x, y, yaw))):
+        raise ValueError(f"--pose {text!r}: not finite")
+    return x, y, float(np.radians(yaw))
+
+
+def cmd_stereo(a: argparse.Namespace) -> int:
+    """``asv sim stereo``: a rendered side-by-side recording (exit 2 on a refusal)."""
+    from common.fileio import NotRegularFileError, check_target
+    from sim.stereo_video import VIDEO_CODECS, write_stereo
+
+    try:
+        check_flags(a, STEREO_FLAGS)
+        pose = parse_pose(a.pose) if a.pose else None
+        if a.out.suffix.lower() in VIDEO_CODECS:
+            check_target(a.out)
+        elif a.out.exists() and not a.out.is_dir():
+            raise ValueError(f"-o {a.out}: exists and is neither a folder nor a video")
+        world = build_world(load_scenario(a.scenario))
+    except (ConfigError, ValueError, NotRegularFileError) as e:
+        print(f"asv sim stereo: {e}", file=sys.stderr)
+        return 2
+    if pose is not None and not world.is_water(np.array([pose[0]]), np.array([pose[1]]))[0]:
+        print(f"asv sim stereo: --pose {a.pose}: the boat would be on land", file=sys.stderr)
+        return 2
+    poses = [pose] * a.n if pose is not None else poses_near_shore(world, a.n, a.seed)
+    doc = write_stereo(StereoCamera(world), poses, a.out, a.fps, a.scenario or "example")
+    print(f"wrote {len(doc['frames'])} side-by-side frames to {a.out}", file=sys.stderr)
     return 0
 
 

@@ -44,9 +44,15 @@ def closure(roots: list[str]) -> set[str]:
     return seen
 
 
+# Vendor SDKs that no package index has: the ZED SDK's Python module (Stereolabs' installer
+# puts it on the Jetson; services.camera.source imports it only when it is there).
+VENDOR_SDKS = {"pyzed"}
+
+
 def distributions(modules: set[str]) -> set[str]:
     dist = packages_distributions()
     tops = set().union(*(THIRD[m] for m in modules)) if modules else set()
+    tops -= VENDOR_SDKS
     missing = sorted(t for t in tops if t not in dist)
     assert not missing, f"imported but not installed: {missing}"
     return {d.lower() for t in tops for d in dist[t]}
@@ -75,8 +81,8 @@ def test_every_declared_dependency_is_imported_somewhere() -> None:
     extras = PYPROJECT["optional-dependencies"]
     runtime = {_name(r) for k, v in extras.items() if k not in ("test", "all") for r in v}
     runtime |= {_name(r) for r in PYPROJECT["dependencies"]}
-    # onnx: torch.onnx.export loads it (asv perception export); onnxruntime: the export's
-    # check; websockets: uvicorn's WebSocket protocol (ws="websockets" in the webui);
+    # onnx: torch.onnx.export loads it (asv perception export, the onnx backend's cache);
+    # websockets: uvicorn's WebSocket protocol (ws="websockets" in the webui);
     # zstandard: the mcap library's zstd chunks (mcap imports it, the recorder does not).
-    unused = sorted(runtime - used - {"onnx", "onnxruntime", "websockets", "zstandard"})
+    unused = sorted(runtime - used - {"onnx", "websockets", "zstandard"})
     assert not unused, f"declared but never imported: {unused}"

@@ -5,6 +5,8 @@
                          [--hard-per-epoch N] [-o WEIGHTS]
     asv perception eval --images DIR [--masks DIR] [--from N --to M] [--weights W] [--json]
     asv perception export [--weights W] -o model.onnx
+    asv perception parity --images DIR [--masks DIR] [--from N --to M] [--weights W]
+                          [--onnx MODEL] [--cpu] [--json]
     asv perception audit [--data DIR] [--val-from N --val-to M] [--weights W]
                          [-o audit.json] [--sheet audit.png]
 
@@ -15,9 +17,14 @@ heron-water's ``images/NNN.jpg`` + ``masks/NNN.png`` and a render directory's
 an ONNX graph (opset 17, fixed input (1, 3, 180, 320) RGB in [0, 1], output water
 probability (1, 1, 360, 640)) atomically; an ``--opset`` outside :func:`supported_opsets`
 or an ``-o`` that is a folder (or anything but a regular file) is refused (exit 2) before
-the model is loaded. ``audit`` runs the model over the heron-water frames
-outside the validation block and flags the masks that contradict it
-(:mod:`offline.perception.audit`); its JSON is what ``train --exclude`` takes.
+the model is loaded. ``parity`` runs the onnx backend (``--onnx``, default the cached
+export of ``--weights``; on the best provider installed, or the CPU's with ``--cpu``) and
+the torch one over the frames ``eval`` would pair and reports
+:func:`offline.perception.evaluate.parity` (pooled mask IoU, max probability difference);
+exit 1 when outside the stated tolerance (IoU >= 0.999, max |dp| < 1e-3). ``audit``
+runs the model over the heron-water frames outside the validation block and flags the
+masks that contradict it (:mod:`offline.perception.audit`); its JSON is what ``train
+--exclude`` takes.
 """
 
 from __future__ import annotations
@@ -27,16 +34,19 @@ import hashlib
 import json
 import shlex
 import sys
-import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
-from common.fileio import NotRegularFileError, atomic_target, check_target
+from common.fileio import NotRegularFileError
+from services.perception.export import (  # noqa: F401 - re-exported (asv perception export)
+    MIN_OPSET,
+    check_export,
+    export_onnx,
+    supported_opsets,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_DATA = ROOT.parent / "shared" / "data" / "heron-water"
-MIN_OPSET = 9
-"""The oldest ONNX opset the model exports to (its bilinear upsampling needs opset 9)."""
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -131,57 +141,6 @@ def _eval(args: argparse.Namespace) -> int:
     return 0
 
 
-def supported_opsets() -> range:
-    """The ONNX opsets ``export`` writes: :data:`MIN_OPSET` up to the newest the installed
-    torch's TorchScript exporter supports (20 in torch 2.13)."""
-    from torch.onnx import _constants
-
-    return range(MIN_OPSET, getattr(_constants, "ONNX_TORCHSCRIPT_EXPORTER_MAX_OPSET", 20) + 1)
-
-
-def check_export(out: Path, opset: int) -> None:
-    """Refuse an export before anything is loaded or written: ``ValueError`` for an
-    unsupported ``opset``, ``NotRegularFileError`` for an ``out`` that exists and is not
-    a regular file (a folder, ...)."""
-    ok = supported_opsets()
-    if opset not in ok:
-        raise ValueError(f"--opset must be one of {ok.start}..{ok.stop - 1}, got {opset}")
-    check_target(out)
-
-
-def export_onnx(weights: Path, out: Path, opset: int = 17) -> Path:
-    """Export the model + sigmoid with a fixed input shape to ONNX (TorchScript exporter),
-    atomically (a failed export leaves ``out`` as it was); refused as :func:`check_export`."""
-    import torch
-
-    from services.perception.model import load_weights
-
-    check_export(out, opset)
-    model = load_weights(weights)
-    w, h = model.input_size
-
-    class Prob(torch.nn.Module):
-        def __init__(self, m: torch.nn.Module) -> None:
-            super().__init__()
-            self.m = m
-
-        def forward(self, x: torch.Tensor) -> torch.Tensor:
-            return torch.sigmoid(self.m(x))
-
-    with atomic_target(out, suffix=".onnx") as tmp, torch.no_grad(), warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)  # the legacy exporter is wanted
-        torch.onnx.export(
-            Prob(model).eval(),
-            (torch.rand(1, 3, h, w),),
-            str(tmp),
-            input_names=["rgb"],
-            output_names=["water_prob"],
-            opset_version=opset,
-            dynamo=False,
-        )
-    return out
-
-
 def _audit(args: argparse.Namespace) -> int:
     from offline.perception.audit import AuditConfig, audit, contact_sheet, write_report
     from offline.perception.train import split_heron
@@ -208,6 +167,31 @@ def _audit(args: argparse.Namespace) -> int:
         cv2.imwrite(str(args.sheet), contact_sheet(audits, pairs, preds))
         print(f"wrote {args.sheet}")
     return 0
+
+
+def _parity(args: argparse.Namespace) -> int:
+    from offline.perception.dataset import find_pairs, load_pair
+    from offline.perception.evaluate import parity
+    from services.perception.onnx_backend import CPU, OnnxSegmenter
+    from services.perception.segment import Segmenter
+
+    pairs = find_pairs(args.images, args.masks, args.lo, args.hi)
+    torch_seg = Segmenter.load(args.weights)
+    onnx_seg = OnnxSegmenter.load(
+        args.onnx, providers=[CPU] if args.cpu else None, weights=args.weights
+    )
+    res = parity(torch_seg, onnx_seg, (load_pair(p)[0] for p in pairs))
+    res.update(onnx=str(onnx_seg.path), providers=onnx_seg.providers)
+    if args.json:
+        print(json.dumps(res))
+    else:
+        print(
+            f"{res['n']} frames on {', '.join(res['providers'])}: mask IoU (pooled) "
+            f"{res['iou_pooled']:.6f}, min {res['iou_min']:.6f}, max |dp| {res['max_abs']:.3g}: "
+            + ("within" if res["ok"] else "OUTSIDE")
+            + " the tolerance (IoU >= 0.999, max |dp| < 1e-3)"
+        )
+    return 0 if res["ok"] else 1
 
 
 def _export(args: argparse.Namespace) -> int:
@@ -277,6 +261,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     x.add_argument("--opset", type=int, default=17)
     x.add_argument("-o", "--out", type=Path, required=True)
 
+    q = sub.add_parser("parity", help="onnx backend against torch on image frames")
+    q.add_argument("--images", type=Path, required=True)
+    q.add_argument("--masks", type=Path, default=None, help="default: --images")
+    q.add_argument("--from", dest="lo", type=int, default=None, help="first numeric stem")
+    q.add_argument("--to", dest="hi", type=int, default=None, help="last numeric stem")
+    q.add_argument("--weights", type=Path, default=DEFAULT_WEIGHTS)
+    q.add_argument("--onnx", type=Path, default=None, help="default: the export of --weights")
+    q.add_argument("--cpu", action="store_true", help="CPU execution provider only")
+    q.add_argument("--json", action="store_true", help="print JSON")
+
     a = sub.add_parser("audit", help="flag training masks that contradict the model")
     a.add_argument("--data", type=Path, default=DEFAULT_DATA, help="heron-water directory")
     a.add_argument("--val-from", type=int, default=181, help="first validation frame (skipped)")
@@ -297,6 +291,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _eval(args)
         if args.cmd == "audit":
             return _audit(args)
+        if args.cmd == "parity":
+            return _parity(args)
         return _export(args)
     except (WeightsError, FileNotFoundError, NotRegularFileError, ValueError) as err:
         print(f"asv perception {args.cmd}: {err}", file=sys.stderr)

@@ -4,6 +4,15 @@ The process only wires; the work is in pure modules, each unit-tested without Ze
 :mod:`services.perception.pairing` (which frame, with which depth, or dropped as stale) and
 :mod:`services.perception.pipeline` (JPEG decode, segmentation, waterline filter, projection).
 
+Segmentation backend (``backend``, flag ``--backend``): ``"torch"`` (default,
+:class:`~services.perception.segment.Segmenter`, ``model_path`` a ``.pt`` weights file) or
+``"onnx"`` (:class:`~services.perception.onnx_backend.OnnxSegmenter`: onnxruntime on
+TensorRT's, CUDA's or the CPU's execution provider, whichever is installed first in that
+order; ``model_path`` an ``.onnx`` export); ``model_path = ""`` is the committed weights
+(for onnx: exported on first use into ``$XDG_CACHE_HOME/asv-nav/onnx``, keyed by their
+sha256). Another backend name is refused at config load (exit 2); a missing or mismatched
+model file, or onnx without onnxruntime, when the node starts (exit 1), naming the file.
+
 Subscribes ``camera/left`` (JPEG + intrinsics) and ``camera/depth`` (float16 m aligned to
 the left image, NaN = none), both sensor QoS / latest-only. At ``rate_hz`` (5) the step
 (:meth:`PerceptionNode.step`, which takes the time explicitly so tests can drive it) takes
@@ -26,8 +35,11 @@ the newest left frame not yet processed (:class:`~services.perception.pairing.Fr
   the observation). An undecodable JPEG, or one not of the stated size, counts
   ``bad_jpeg``.
 
-Health: ``latency_ms`` is the mean (EMA) latency from the frame's stamp to the publish of
-its waterline (not the base class's loop time, which is the counter ``loop_ms``);
+Health: while ok, the message names the backend and, for onnx, the execution providers in
+use (``onnx on CPUExecutionProvider``; after the depth note when the frame had none); the
+counter ``backend_torch`` or ``backend_onnx`` is 1. ``latency_ms`` is the mean (EMA)
+latency from the frame's stamp to the publish of its waterline (not the base class's loop
+time, which is the counter ``loop_ms``);
 counters ``frames``, ``latency_ms_last``, ``stale``, ``no_depth``, ``depth_wait``,
 ``bad_jpeg``, ``ransac_outliers``, ``kalman_rejected``, ``hit_columns``, ``free_columns``,
 ``depth_columns``, and the subscriptions' ``camera/left.received`` etc.
@@ -35,9 +47,11 @@ counters ``frames``, ``latency_ms_last``, ``stale``, ``no_depth``, ``depth_wait`
 
 from __future__ import annotations
 
+import argparse
 import threading
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -45,13 +59,14 @@ from common import clock, vehicle
 from common.bus import Bus
 from common.config import ConfigError
 from common.messages import CameraImage, DepthImage, Waterline
-from common.service import Service, ServiceConfig, run_service
+from common.service import Service, ServiceConfig, run_service, service_argparser
 from services.perception.pairing import FRESH, NOTHING, SEEN, WAIT, FramePairer
 from services.perception.pipeline import FramePipeline, Intrinsics, SegmenterLike
 from services.perception.projection import CameraExtrinsics, ProjectionConfig
 from services.perception.waterline import FREE, HIT, WaterlineConfig
 
 LEFT = "camera/left"
+BACKENDS = ("torch", "onnx")
 
 
 def camera_pose(description: str = "") -> CameraExtrinsics:
@@ -83,12 +98,19 @@ class PerceptionConfig(ServiceConfig):
     metres too far and calls it free); < stale_s."""
     track_reset_s: float = 2.0
     """Kalman tracks are reset after this gap (s) between processed frames."""
+    backend: str = "torch"
+    """Segmentation backend: "torch" (Segmenter) or "onnx" (OnnxSegmenter, onnxruntime)."""
     model_path: str = ""
-    """Segmentation weights; "" = the segmenter's default (weights/ewasr-heron.pt)."""
+    """The model: a .pt weights file (torch) or an .onnx export (onnx); "" = the default
+    (weights/ewasr-heron.pt; for onnx its export, cached on first use)."""
     waterline: WaterlineConfig = field(default_factory=WaterlineConfig)
     projection: ProjectionConfig = field(default_factory=ProjectionConfig)
 
     def __post_init__(self) -> None:
+        if self.backend not in BACKENDS:
+            raise ConfigError(
+                f"backend must be one of {', '.join(map(repr, BACKENDS))}, got {self.backend!r}"
+            )
         camera_pose(self.vehicle_description)  # refuse a bad description at load (exit 2)
         if not 0 <= self.depth_wait_s < self.stale_s:
             raise ConfigError(
@@ -96,16 +118,27 @@ class PerceptionConfig(ServiceConfig):
             )
 
 
-def load_segmenter(path: str = "") -> SegmenterLike:
-    """The real model (``services.perception.segment.Segmenter.load``); ConfigError if absent."""
+def load_segmenter(path: str = "", backend: str = "torch") -> SegmenterLike:
+    """The real model of ``backend`` ("torch": ``Segmenter.load``; "onnx":
+    ``OnnxSegmenter.load``) from ``path`` ("" = the default); ConfigError naming the
+    backend and the file when it is unavailable or unusable."""
     try:
-        from services.perception.segment import Segmenter
+        if backend == "onnx":
+            from services.perception.onnx_backend import OnnxSegmenter as Seg
+        else:
+            from services.perception.segment import Segmenter as Seg  # type: ignore[assignment]
     except ImportError as e:
-        raise ConfigError(f"segmentation model unavailable: {e}") from e
+        raise ConfigError(f"segmentation backend {backend} unavailable: {e}") from e
     try:
-        return Segmenter.load(path) if path else Segmenter.load()
-    except (OSError, RuntimeError, ValueError) as e:
-        raise ConfigError(f"segmentation weights unusable: {e}") from e
+        return Seg.load(path) if path else Seg.load()
+    except (OSError, RuntimeError, ValueError) as e:  # WeightsError is a RuntimeError
+        raise ConfigError(f"segmentation model unusable ({backend} backend): {e}") from e
+
+
+def describe_backend(backend: str, segmenter: object) -> str:
+    """``"torch"``, or ``"onnx on P1, P2"`` with the execution providers the model runs on."""
+    providers = getattr(segmenter, "providers", None)
+    return f"{backend} on {', '.join(providers)}" if providers else backend
 
 
 class PerceptionNode(Service):
@@ -131,8 +164,12 @@ class PerceptionNode(Service):
         segmenter = (
             self._segmenter_arg
             if self._segmenter_arg is not None
-            else load_segmenter(cfg.model_path)
+            else load_segmenter(cfg.model_path, cfg.backend)
         )
+        self.backend_text = describe_backend(cfg.backend, segmenter)
+        self.counters[f"backend_{cfg.backend}"] = 1
+        path = getattr(segmenter, "path", None)
+        self.log.info("segmentation: %s%s", self.backend_text, f" ({path})" if path else "")
         self.camera = camera_pose(cfg.vehicle_description)
         self.pipeline = FramePipeline(
             segmenter, self.camera, cfg.waterline, cfg.projection, cfg.track_reset_s
@@ -206,13 +243,25 @@ class PerceptionNode(Service):
         self.counters["hit_columns"] = int(np.count_nonzero(f.state == HIT))
         self.counters["free_columns"] = int(np.count_nonzero(f.state == FREE))
         self.counters["depth_columns"] = f.depth_columns
-        self.set_status("ok", "" if res.depth_used else "no depth: flat-water ray only")
+        depth_note = "" if res.depth_used else "no depth: flat-water ray only; "
+        self.set_status("ok", depth_note + self.backend_text)
         self.publish(Waterline.TOPIC, msg)
         return msg
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run_service(PerceptionNode, argv)
+    ap = service_argparser("perception", (PerceptionNode.__doc__ or "").strip())
+    ap.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default=None,
+        help="segmentation backend (default: the config's, torch)",
+    )
+
+    def overrides(args: argparse.Namespace) -> dict[str, Any]:
+        return {"backend": args.backend} if args.backend else {}
+
+    return run_service(PerceptionNode, argv, ap, overrides)
 
 
 if __name__ == "__main__":

@@ -116,3 +116,65 @@ def test_the_shore_seen_by_the_camera_lands_on_the_true_shore() -> None:
     assert np.percentile(d, 50) <= 1.0 and np.percentile(d, 90) <= 3.0
     # Nothing the camera called free is land, and there is free water in front.
     assert free.sum() > 300 and not np.any(free & ~water)
+
+
+def test_the_camera_service_from_a_recording_puts_the_shore_on_the_true_shore(
+    tmp_path,  # noqa: ANN001
+) -> None:
+    # The same still boat as above, but the frames come from a side-by-side video
+    # rendered at its pose, through the camera service (SGBM depth, not the renderer's):
+    # camera → perception → mapper, with the vehicle bridge's odometry from the simulator.
+    # The recording bobs as a moored boat does (+-5 cm, +-0.5 deg about the pose the
+    # simulator holds still): identical frames would freeze SGBM's errors into every
+    # frame, which no real camera does.
+    from sim.camera import StereoCamera
+    from sim.stereo_video import write_stereo
+
+    scenario = load_scenario(ROOT / "sim" / "scenarios" / "shore.toml")
+    world = build_world(scenario)
+    b = scenario.boat
+    pose = (b.x, b.y, np.radians(b.yaw_deg))
+    video = tmp_path / "shore.mkv"
+    rng = np.random.default_rng(4)
+    jitter = rng.uniform(-1, 1, (20, 3)) * [0.05, 0.05, np.radians(0.5)]
+    write_stereo(StereoCamera(world), [tuple(pose + j) for j in jitter], video, progress=False)
+    services = ("vehicle", "camera", "perception", "mapper")
+    args = {"camera": ["--source", str(video), "--loop"]}
+    with SimStack("shore", services=services, camera=False, args=args) as st:
+        bus = st.client()
+        grids: list[OccupancyGrid] = []
+        lines: list[Waterline] = []
+        health: dict[str, Health] = {}
+        bus.subscribe(OccupancyGrid.TOPIC, grids.append)
+        bus.subscribe(Waterline.TOPIC, lines.append, latest_only=False)
+        bus.subscribe("health/camera", lambda m: health.__setitem__("camera", m), msg_type=Health)
+
+        def shore_mapped() -> bool:
+            return bool(grids) and int((grids[-1].prob >= OCCUPIED).sum()) >= 150
+
+        assert wait_for(shore_mapped, 90.0), (
+            f"{len(grids)} grids, too few occupied cells; camera health "
+            f"{health.get('camera') and (health['camera'].status, health['camera'].message)}"
+        )
+        n = len(lines)
+        assert wait_for(lambda: len(lines) >= n + 20, 60.0), "perception stopped publishing"
+        m = len(grids)
+        assert wait_for(lambda: len(grids) >= m + 2, 30.0), "the mapper stopped publishing"
+        g = grids[-1]
+        cam = health.get("camera")
+    assert cam is not None and cam.counters.get("frames", 0) > 20
+    x, y = _cell_centres(g)
+    water = world.is_water(x.ravel(), y.ravel()).reshape(x.shape)
+    to_land = distance_transform_edt(water) * g.resolution
+    occupied, free = g.prob >= OCCUPIED, g.prob < FREE
+    d = to_land[occupied]
+    print(
+        f"shore via the camera service: {occupied.sum()} occupied cells, distance to land p50 "
+        f"{np.percentile(d, 50):.2f} p90 {np.percentile(d, 90):.2f} m; {free.sum()} free; "
+        f"camera {cam.counters.get('frames')} frames, depth {cam.counters.get('depth_ms')} ms"
+    )
+    # The figure: p50 <= 1 m (measured 0.5). SGBM's errors are spatially
+    # correlated, so its tail is longer than the renderer's per-pixel depth noise gives
+    # (p90 3.2 m against 1.8 m above): the p90 bound guards that tail from growing.
+    assert np.percentile(d, 50) <= 1.0 and np.percentile(d, 90) <= 4.5
+    assert free.sum() > 300 and not np.any(free & ~water)
