@@ -1,11 +1,15 @@
 # syntax=docker/dockerfile:1
 #
-# asv-nav on the Nvidia Jetson (arm64): perception (and the camera service when it lands),
+# asv-nav on the Nvidia Jetson (arm64): the stereo camera service and perception,
 # supervised by `asv up`, connected to the router on the Atom. Build on the Jetson (or with
 # buildx --platform linux/arm64) from the repository root:
 #
 #     docker build -f docker/jetson.Dockerfile -t asv-nav-jetson .
-#     docker run -d --runtime nvidia --network host -v asv-state:/var/lib/asv asv-nav-jetson
+#     docker run -d --runtime nvidia --network host -v asv-state:/var/lib/asv \
+#         --device /dev/video0 asv-nav-jetson
+# (the ZED as a UVC device; with the ZED SDK installed in a derived image, pass the
+# SDK's devices too). The ONNX export and TensorRT's engine cache live in the state volume
+# (XDG_CACHE_HOME), so a restarted container neither re-exports nor rebuilds the engine.
 # The router is the stack file's, the Atom's tcp/192.168.2.1:7447 in the bundled jetson.toml
 # (a placeholder): for another address mount your own stack files over /etc/asv
 # (-v /srv/asv:/etc/asv:ro) and pass the same router to the health check
@@ -37,10 +41,12 @@ FROM nvcr.io/nvidia/l4t-jetpack:r36.4.0
 ARG TORCH="torch==2.13.0"
 ARG TORCH_INDEX_URL="https://download.pytorch.org/whl/cpu"
 # onnxruntime-gpu with the TensorRT execution provider: PyPI has no GPU build for aarch64;
-# give a Jetson wheel for this JetPack and cp311 (its URL) to install it, "" = none.
-# Perception does not use onnxruntime yet (its model runs in torch; `asv perception export`
-# writes ONNX on the laptop); when it does, prefer TensorrtExecutionProvider, then
+# give a Jetson wheel for this JetPack and cp311 (its URL) to install it, "" = none (then
+# PyPI's CPU onnxruntime comes with `.[jetson]`). Perception's `--backend onnx`
+# (services/perception/onnx_backend.py) prefers TensorrtExecutionProvider, then
 # CUDAExecutionProvider, then CPUExecutionProvider (the build prints what is available).
+# The GPU wheel's distribution is onnxruntime-gpu: it is installed after `.[jetson]`, so
+# that PyPI's CPU onnxruntime (pulled in by the extra) cannot shadow it.
 ARG ONNXRUNTIME=""
 
 LABEL org.opencontainers.image.title="asv-nav-jetson" \
@@ -56,6 +62,7 @@ ENV DEBIAN_FRONTEND=noninteractive \
     PIP_DISABLE_PIP_VERSION_CHECK=1 \
     PIP_NO_CACHE_DIR=1 \
     XDG_STATE_HOME=/var/lib/asv \
+    XDG_CACHE_HOME=/var/lib/asv/cache \
     OMP_NUM_THREADS=1 \
     PATH=/opt/venv/bin:$PATH \
     ASV_ZENOH_CONNECT=tcp/192.168.2.1:7447
@@ -81,11 +88,7 @@ RUN useradd --uid 10001 --user-group --groups video,dialout --create-home \
 # hadolint ignore=DL3013
 RUN pip install --no-cache-dir --index-url "${TORCH_INDEX_URL}" "${TORCH}" \
     && python -c "import importlib.metadata as m; print('torch==' + m.version('torch'))" \
-        > /etc/asv-torch-constraint.txt \
-    && if [ -n "${ONNXRUNTIME}" ]; then \
-        pip install --no-cache-dir "${ONNXRUNTIME}" \
-        && python -c "import onnxruntime as o; print('onnxruntime providers:', o.get_available_providers())"; \
-    fi
+        > /etc/asv-torch-constraint.txt
 
 # The source tree, installed editable (the perception weights and the policy schema are
 # read next to the code; they are not in the wheel's package data).
@@ -98,7 +101,14 @@ COPY sim/ sim/
 COPY offline/ offline/
 COPY docs/policy.schema.json docs/
 COPY common/stacks/ /etc/asv/
+# (DL3013: ONNXRUNTIME is a wheel URL given at build time, pinned by it.)
+# hadolint ignore=DL3013
 RUN pip install --no-cache-dir -c /etc/asv-torch-constraint.txt -e ".[jetson]" \
+    && if [ -n "${ONNXRUNTIME}" ]; then \
+        pip uninstall -y onnxruntime \
+        && pip install --no-cache-dir "${ONNXRUNTIME}"; \
+    fi \
+    && python -c "import onnxruntime as o; print('onnxruntime providers:', o.get_available_providers())" \
     && python -m compileall -q /opt/asv-nav \
     && asv run --help
 

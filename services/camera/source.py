@@ -114,9 +114,10 @@ class SideBySide:
         size: tuple[int, int] = (0, 0),
         fps: float = 0.0,
         loop: bool = False,
+        url: str = "",
     ) -> None:
         self.target, self.live, self.size, self.fps, self.loop = target, live, size, fps, loop
-        self.url = f"uvc:{target}" if live else str(target)
+        self.url = url or (f"uvc:{target}" if live else str(target))
         self.cap: cv2.VideoCapture | None = None
         self.frames = 0
 
@@ -357,7 +358,10 @@ def zed_sdk_available() -> bool:
 
 
 def _device(t: str) -> int | str:
-    return int(t) if t.isdigit() else t
+    """A V4L2 device as OpenCV's V4L2 backend opens it: by index (``/dev/video3`` → 3;
+    the backend does not open devices by name)."""
+    m = re.fullmatch(r"(?:/dev/video)?(\d+)", t)
+    return int(m.group(1)) if m else t
 
 
 def open_source(
@@ -377,7 +381,7 @@ def open_source(
     if m := re.fullmatch(r"uvc:(\S+)", s):
         return SideBySide(_device(m.group(1)), live=True, size=size, fps=fps)
     if re.fullmatch(r"/dev/video\d+", s):
-        return SideBySide(s, live=True, size=size, fps=fps)
+        return SideBySide(_device(s), live=True, size=size, fps=fps, url=s)
     if m := re.fullmatch(r"v4l2:([^,\s]+),([^,\s]+)", s):
         return TwoDevices(_device(m.group(1)), _device(m.group(2)), size, fps)
     p = Path(s).expanduser()

@@ -103,9 +103,12 @@ def test_atom_router_unit_listens_on_every_endpoint() -> None:
 
 def test_host_filter_and_no_router_unit_without_a_router() -> None:
     _stack, units = units_of("jetson", host="jetson")
-    assert sorted(units.files) == ["asv-perception.service", "asv.target"]
+    assert sorted(units.files) == ["asv-camera.service", "asv-perception.service", "asv.target"]
     text = units.files["asv-perception.service"]
-    assert "asv-router.service" not in text
+    assert (
+        "asv-router.service" not in text
+        and "asv-router.service" not in units.files["asv-camera.service"]
+    )
     with pytest.raises(systemd.SystemdError, match="host"):
         units_of("jetson", host="atom")
     stack = load_stack(STACKS / "jetson.toml")

@@ -114,9 +114,10 @@ def test_jetson_stack_connects_to_the_atom() -> None:
     atom = load_stack(STACKS / "atom.toml")
     assert not st.stack.start_router and st.stack.description == "heron"
     assert st.stack.router in router_listen(atom) and not st.stack.router.startswith("tcp/127.")
-    assert [p.run for p in st.process] == ["perception"]
-    text = (STACKS / "jetson.toml").read_text()
-    assert "camera" in text and "issue 24" in text  # the commented-out camera driver
+    assert [p.run for p in st.process] == ["camera", "perception"]
+    by = {p.run: p for p in st.process}
+    assert arg_value(by["perception"].args, "--backend") == "onnx"
+    assert all(p.host == "jetson" and p.restart == "always" for p in st.process)
 
 
 def test_listen_must_include_the_router(tmp_path: Path) -> None:

@@ -199,3 +199,90 @@ def test_bad_config_is_refused(tmp_path: Path, capsys) -> None:
         CameraConfig(source="uvc:0", calibration=str(bad), vehicle_description="heron-sim")
     assert main(["--source", str(tmp_path / "nothing"), "--connect", "tcp/127.0.0.1:9"]) == 2
     assert "not auto" in capsys.readouterr().err
+
+
+def test_a_larger_capture_is_rectified_to_the_descriptions_size(
+    memory_bus, recordings, tmp_path: Path
+) -> None:
+    # A 1280 x 720 per-eye capture (the ZED's HD720) with a calibration file at that
+    # size: published at the description's 640 x 360 with the intrinsics scaled, and the
+    # depth still right.
+    from common import vehicle
+    from services.camera.calibration import StereoCalibration, save_yaml
+
+    cam = vehicle.load("heron-sim").camera
+    cal = StereoCalibration.ideal(cam).scaled(2 * cam.width, 2 * cam.height)
+    yaml = save_yaml(cal, tmp_path / "hd.yaml")
+    folder = tmp_path / "hd"
+    folder.mkdir()
+    for i, f in enumerate(recordings["truth"][:3]):
+        big = [
+            cv2.resize(im, (1280, 720), interpolation=cv2.INTER_CUBIC) for im in (f.left, f.right)
+        ]
+        cv2.imwrite(str(folder / f"sbs_{i:04d}.png"), np.concatenate(big, axis=1))
+    node = node_for(memory_bus, str(folder), calibration=str(yaml))
+    try:
+        r = shore_errors(node, recordings["truth"][:3])
+        out = node.step()
+    finally:
+        node.stop()
+    assert out is None  # three frames, then the end
+    med = float(np.median(np.abs(r)))
+    print(f"HD capture: median |rel error| {med:.3f} over {r.size} shore pixels")
+    assert r.size > 5_000 and med <= 0.10
+    left = node._rectifiers[(1280, 720)].intrinsics()
+    assert (left["width"], left["height"]) == (cam.width, cam.height)
+    assert left["fx"] == pytest.approx(cam.fx, rel=0.01)
+    assert left["baseline_m"] == pytest.approx(cam.baseline_m, rel=1e-6)
+
+
+def test_sdk_frames_keep_their_depth_and_intrinsics(memory_bus, recordings) -> None:
+    # The ZED SDK gives rectified frames with its own depth and calibration (here at
+    # 1280 x 720): published resized, depth not recomputed, intrinsics scaled.
+    from services.camera.source import SourceIntrinsics
+
+    f = recordings["truth"][0]
+    big = [cv2.resize(im, (1280, 720), interpolation=cv2.INTER_CUBIC) for im in (f.left, f.right)]
+    depth = np.full((720, 1280), 7.5, np.float32)
+    depth[:100] = np.nan
+    intr = SourceIntrinsics(fx=448.1, fy=448.1, cx=639.5, cy=359.5, baseline_m=0.12)
+
+    class Sdk(FlakySource):
+        url = "zed"
+
+        def read(self) -> StereoFrame | None:
+            return StereoFrame(big[0], big[1], depth, intr)
+
+    node = CameraNode(
+        memory_bus,
+        CameraConfig(vehicle_description="heron-sim", source="uvc:9"),
+        source=Sdk(StereoFrame(f.left, f.right), 0, 0, 0),
+    )
+    try:
+        out = node.step()
+    finally:
+        node.stop()
+    assert out is not None
+    z = out.depth.depth.astype(np.float32)
+    assert z.shape == (360, 640) and np.all(np.isnan(z[:50])) and np.all(z[60:] == 7.5)
+    assert out.left.fx == pytest.approx(224.05) and out.left.cx == pytest.approx(319.5)
+    assert (out.left.width, out.left.height) == (640, 360)
+
+
+def test_a_missing_device_is_reported_and_retried(memory_bus, monkeypatch) -> None:
+    # The real OpenCV path: /dev/video99 does not exist.
+    t = [0.0]
+    monkeypatch.setattr(clock, "monotonic", lambda: t[0])
+    node = CameraNode(
+        memory_bus, CameraConfig(vehicle_description="heron-sim", source="/dev/video99")
+    )
+    try:
+        assert node.step() is None
+        h = node.health()
+        assert h.status == "degraded" and "/dev/video99" in h.message
+        assert node.step() is None and h.counters["open_failed"] == 1
+        t[0] += 2.5
+        assert node.step() is None
+        assert node.health().counters["open_failed"] == 2
+    finally:
+        node.stop()
