@@ -174,6 +174,16 @@ class CameraImage(Message):
     baseline_m: float = num(ge=0)
 
 
+INTRINSICS = ("width", "height", "fx", "fy", "cx", "cy", "baseline_m")
+"""The intrinsics fields of a :class:`CameraImage`."""
+
+
+def intrinsics_of(camera: object) -> dict[str, float | int]:
+    """The :data:`INTRINSICS` fields read off ``camera`` (any object with those attributes:
+    a rendered rig, a rectifier), for ``CameraImage(jpeg=..., **intrinsics_of(cam))``."""
+    return {k: getattr(camera, k) for k in INTRINSICS}
+
+
 @dataclass(kw_only=True)
 class DepthImage(Message):
     """Depth in metres along the optical z axis, H×W, aligned to the left image; NaN = none."""

@@ -51,6 +51,7 @@ import numpy as np
 from scipy import ndimage
 
 from common import vehicle
+from common.messages import intrinsics_of
 from sim.boat import sim_vehicle
 from sim.scenario import CameraSection, Scenario
 from sim.world import World
@@ -135,15 +136,7 @@ class CameraRig:
 
     def intrinsics(self) -> dict[str, float | int]:
         """The intrinsics fields of a ``CameraImage`` message (pixels; baseline m)."""
-        return {
-            "width": self.width,
-            "height": self.height,
-            "fx": self.fx,
-            "fy": self.fy,
-            "cx": self.cx,
-            "cy": self.cy,
-            "baseline_m": self.baseline_m,
-        }
+        return intrinsics_of(self)
 
 
 @dataclass

@@ -59,6 +59,7 @@ import cv2
 import numpy as np
 
 from common.fileio import atomic_target
+from common.messages import intrinsics_of
 
 if TYPE_CHECKING:
     from common.vehicle import Camera
@@ -353,15 +354,7 @@ class Rectifier:
 
     def intrinsics(self) -> dict[str, float | int]:
         """The intrinsics fields of a ``CameraImage`` message (pixels; baseline m)."""
-        return {
-            "width": self.width,
-            "height": self.height,
-            "fx": self.fx,
-            "fy": self.fy,
-            "cx": self.cx,
-            "cy": self.cy,
-            "baseline_m": self.baseline_m,
-        }
+        return intrinsics_of(self)
 
     def __repr__(self) -> str:
         kind = "identity" if self.is_identity else "remap"

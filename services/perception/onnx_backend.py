@@ -47,7 +47,6 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
 from services.perception.export import INPUT_NAME, OUTPUT_NAME, export_onnx
@@ -59,7 +58,7 @@ from services.perception.model import (
     OUTPUT_W,
     WeightsError,
 )
-from services.perception.segment import THREADS, to_input
+from services.perception.segment import THREADS, ProbabilitySegmenter
 
 log = logging.getLogger("asv.perception")
 
@@ -193,7 +192,7 @@ def _check_io(session: Any, path: Path) -> None:
             )
 
 
-class OnnxSegmenter:
+class OnnxSegmenter(ProbabilitySegmenter):
     """An exported water-segmentation model in onnxruntime; see the module docstring."""
 
     def __init__(self, session: Any, path: Path) -> None:
@@ -254,16 +253,6 @@ class OnnxSegmenter:
         log.info("onnx backend: %s on %s, %d threads", path, ", ".join(seg.providers), threads)
         return seg
 
-    def predict_prob(self, bgr: np.ndarray) -> np.ndarray:
-        """Water probability float32 (H, W) of a BGR uint8 image (H, W, 3)."""
-        x = to_input(bgr, self.input_size)[None]
+    def forward(self, x: np.ndarray) -> np.ndarray:
         (prob,) = self.session.run([OUTPUT_NAME], {INPUT_NAME: x})
-        prob = prob[0, 0]
-        h, w = bgr.shape[:2]
-        if prob.shape != (h, w):
-            prob = cv2.resize(prob, (w, h), interpolation=cv2.INTER_LINEAR)
-        return np.ascontiguousarray(prob, np.float32)
-
-    def predict(self, bgr: np.ndarray) -> np.ndarray:
-        """Water mask bool (H, W) of a BGR uint8 image (H, W, 3): probability > 0.5."""
-        return self.predict_prob(bgr) > 0.5
+        return prob[0, 0]

@@ -38,8 +38,31 @@ def to_input(bgr: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     return np.ascontiguousarray(rgb.transpose(2, 0, 1), dtype=np.float32) / 255.0
 
 
-class Segmenter:
-    """A loaded water-segmentation model; see the module docstring."""
+class ProbabilitySegmenter:
+    """What every backend shares: the image → model input → probability at the image's
+    size → mask. A backend sets ``input_size`` (w, h) and implements :meth:`forward`."""
+
+    input_size: tuple[int, int]
+
+    def forward(self, x: np.ndarray) -> np.ndarray:
+        """RGB float32 [0, 1] (1, 3, h, w) → water probability (H_out, W_out)."""
+        raise NotImplementedError
+
+    def predict_prob(self, bgr: np.ndarray) -> np.ndarray:
+        """Water probability float32 (H, W) of a BGR uint8 image (H, W, 3)."""
+        prob = self.forward(to_input(bgr, self.input_size)[None])
+        h, w = bgr.shape[:2]
+        if prob.shape != (h, w):
+            prob = cv2.resize(prob, (w, h), interpolation=cv2.INTER_LINEAR)
+        return np.ascontiguousarray(prob, np.float32)
+
+    def predict(self, bgr: np.ndarray) -> np.ndarray:
+        """Water mask bool (H, W) of a BGR uint8 image (H, W, 3): probability > 0.5."""
+        return self.predict_prob(bgr) > 0.5
+
+
+class Segmenter(ProbabilitySegmenter):
+    """A loaded water-segmentation model (torch); see the module docstring."""
 
     def __init__(self, model: EWaSRLite, path: Path | None = None, threads: int = THREADS):
         torch.set_num_threads(threads)
@@ -59,15 +82,5 @@ class Segmenter:
         """Raw model: RGB [0, 1] (N, 3, h, w) -> logits (N, 1, H_out, W_out)."""
         return self.model(x.contiguous(memory_format=torch.channels_last))
 
-    def predict_prob(self, bgr: np.ndarray) -> np.ndarray:
-        """Water probability float32 (H, W) of a BGR uint8 image (H, W, 3)."""
-        x = torch.from_numpy(to_input(bgr, self.input_size))[None]
-        prob = torch.sigmoid(self.logits(x))[0, 0].numpy()
-        h, w = bgr.shape[:2]
-        if prob.shape != (h, w):
-            prob = cv2.resize(prob, (w, h), interpolation=cv2.INTER_LINEAR)
-        return np.ascontiguousarray(prob, np.float32)
-
-    def predict(self, bgr: np.ndarray) -> np.ndarray:
-        """Water mask bool (H, W) of a BGR uint8 image (H, W, 3): probability > 0.5."""
-        return self.predict_prob(bgr) > 0.5
+    def forward(self, x: np.ndarray) -> np.ndarray:
+        return torch.sigmoid(self.logits(torch.from_numpy(x)))[0, 0].numpy()
