@@ -10,6 +10,7 @@ offers; the one module above every package (``common/`` imports nothing above it
     asv perception ...                     train, eval, audit, export    (offline.perception.cli)
     asv controller ...                     thrust-model calibration      (offline.controller.cli)
     asv camera calibrate IMAGES ...        stereo calibration            (offline.camera.cli)
+    asv campaign run|report ...            simulated mission campaigns   (sim.campaign.cli)
     asv map ...                            occupancy grid: PNG and .npz  (services.mapper.cli)
     asv planner ...                        one offline local plan        (services.planner.cli)
     asv executor report STATE_DIR          the mission report            (services.executor.cli)
@@ -53,6 +54,7 @@ GROUPS = {
     "sim": ("sim.cli", "simulator tools: render frames; run a mission (asv mission run)"),
     "perception": ("offline.perception.cli", "water segmentation: train, eval, audit, export"),
     "camera": ("offline.camera.cli", "stereo camera: calibrate from checkerboard pairs"),
+    "campaign": ("sim.campaign.cli", "randomized simulated missions and their report"),
     "controller": ("offline.controller.cli", "thrust-model calibration against a boat or the sim"),
     "map": ("services.mapper.cli", "occupancy grid: snapshot to PNG and .npz"),
     "planner": ("services.planner.cli", "local planner: one offline plan"),

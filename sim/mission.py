@@ -208,6 +208,8 @@ class RunResult:
     contacts: list[tuple[str, float, float]]
     url: str
     wall_s: float
+    stopped: str | None = None
+    """Why the run's ``stop`` hook ended it early (None: the mission ended by itself)."""
 
 
 def mission_stack(
@@ -257,12 +259,18 @@ def run_mission(
     tiles: str | Path | None = None,
     out: TextIO = sys.stderr,
     record: bool = False,
+    stop: Callable[[MissionWatch], str | None] | None = None,
+    watch_setup: Callable[[MissionWatch], None] | None = None,
 ) -> RunResult:
     """Run ``policy`` against the simulator (see the module docstring). ``camera`` None =
     on when perception runs. ``timeout_s`` None = three times the policy's expected
     distance at 0.45 m/s plus 120 clock s per target, in wall s. ``dashboard``: the
     webui's HOST:PORT (default a free loopback port); ``tiles`` its base map; ``record``:
-    the recorder records the whole bus into ``report_dir/log`` (MCAP). Raises
+    the recorder records the whole bus into ``report_dir/log`` (MCAP); ``stop``: asked
+    every ``progress_s`` wall s, a reason (str) ends the run there (a campaign's stall
+    rule; the report is written and ``RunResult.stopped`` says why); ``watch_setup``: called
+    with the run's :class:`MissionWatch` before the start (more subscriptions on its bus).
+    Raises
     :class:`MissionRunError` when the stack cannot start or the run times out (the
     report is written all the same)."""
     from services.executor.report import write_report
@@ -291,6 +299,8 @@ def run_mission(
     ):
         bus = st.client()
         watch = MissionWatch(bus, services)
+        if watch_setup is not None:
+            watch_setup(watch)
         where = dashboard or f"127.0.0.1:{st.ports['webui']}"
         url = f"http://{where}/?vehicle={st.vehicle}"
         if "webui" in services:
@@ -305,9 +315,13 @@ def run_mission(
         watch.arm(wait_until)
         watch.start(wait_until)
         c0 = time.monotonic()
+        stopped: str | None = None
         while not watch.ended.wait(progress_s):
             clock_s = (time.monotonic() - c0) * time_scale
             print(watch.progress(n_targets, clock_s), file=out, flush=True)
+            if stop is not None and (stopped := stop(watch)):
+                print(f"stopped: {stopped}", file=out, flush=True)
+                break
             if time.monotonic() - t0 > timeout_s:
                 break
         ended = watch.ended.is_set()
@@ -323,12 +337,14 @@ def run_mission(
         said = watch.said()
     files = write_report(report_dir, policy, tiles=tiles)
     report = json.loads(files["json"].read_text())
-    if not ended:
+    if not ended and stopped is None:
         raise MissionRunError(
             f"the mission did not end within {timeout_s:.0f} wall s (report written to "
             f"{files['json']}); {said}"
         )
-    return RunResult(report, files, list(watch.contacts), url, time.monotonic() - t0)
+    return RunResult(
+        report, files, list(watch.contacts), url, time.monotonic() - t0, stopped=stopped
+    )
 
 
 def summary(res: RunResult) -> str:

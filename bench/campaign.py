@@ -1,0 +1,57 @@
+"""The autonomy campaign's benchmark (issue 25): JSON on stdout, logs on stderr.
+
+    python bench/campaign.py --quick          # 4 random missions, < 10 minutes
+    python bench/campaign.py                  # the full campaign (hours: the only long bench)
+
+Runs :func:`sim.campaign.runner.run_campaign` into ``out/campaign-quick`` (or
+``out/campaign``; a rerun skips the finished missions) and prints
+:func:`sim.campaign.report.summarize`'s keys: ``missions``, ``completed_rate``,
+``interventions_per_mission``, ``collisions``, ``rock_garden_success`` (None until the
+rock-garden scenario set runs), ``edge_decisions_correct_rate``, plus ``wall_s``.
+``--quick`` draws the smallest lakes (2.5-3 m cells: 300-360 m across, two targets).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+QUICK_MISSIONS = 4
+FULL_MISSIONS = 50
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help=f"{QUICK_MISSIONS} small missions")
+    ap.add_argument("--out", type=Path, default=None, help="campaign folder")
+    ap.add_argument("--seed", type=int, default=1)
+    a = ap.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="%(name)s: %(message)s")
+    from sim.campaign.report import summarize, write_report
+    from sim.campaign.results import ResultsLog
+    from sim.campaign.runner import RunConfig, print_record, run_campaign
+    from sim.campaign.world import WorldConfig
+
+    out = a.out or ROOT / "out" / ("campaign-quick" if a.quick else "campaign")
+    n = QUICK_MISSIONS if a.quick else FULL_MISSIONS
+    wcfg = WorldConfig(res_m=(2.5, 3.0), n_targets=(2, 2)) if a.quick else WorldConfig()
+    t0 = time.monotonic()
+    run_campaign(out, n, a.seed, workers=1, wcfg=wcfg, cfg=RunConfig(), on_record=print_record)
+    records = ResultsLog(out).records()
+    write_report(out, records)
+    s = summarize(records)
+    keys = ("missions", "completed_rate", "interventions_per_mission", "collisions",
+            "rock_garden_success", "edge_decisions_correct_rate")  # fmt: skip
+    print(json.dumps({**{k: s.get(k) for k in keys}, "wall_s": round(time.monotonic() - t0)}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,91 @@
+"""``asv campaign ...``: randomized simulated missions and their report (issue 25).
+
+    asv campaign run --missions N --seed S [--workers W] [--scenario-set random] -o DIR
+                     [--time-scale 2] [--stall-s 180] [--timeout-s S]
+    asv campaign report DIR
+
+``run`` draws missions ``0..N-1`` (world seeds ``S * 1000 + i``: a synthetic lake, its
+exact policy, the true edge outcomes, unmapped obstacles, wind, GPS-degraded zones;
+:mod:`sim.campaign.world`), runs each on its own isolated stack (:mod:`sim.campaign.runner`:
+free loopback ports, a random vehicle id, ``W`` at a time, default one per two cores) and
+appends one JSON line per finished mission to ``DIR/results.jsonl``; a rerun skips the
+finished ones. A line per mission goes to stderr as it finishes, then the campaign's
+figures (:func:`sim.campaign.report.summarize`) as JSON on stdout; the report is written
+(``DIR/report/``) at the end. ``report`` rewrites the report from ``results.jsonl``.
+
+Refusals (exit 2, one line): ``--missions`` < 1, ``--workers`` < 1, a ``--time-scale``
+outside (0, 16], an unknown scenario set, ``-o`` that is a file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+SCENARIO_SETS = ("random",)
+"""The scenario sets ``run`` draws from (the hard cases come with their generators)."""
+
+
+def _run(a: argparse.Namespace) -> int:
+    from sim.campaign.report import summarize, write_report
+    from sim.campaign.results import ResultsLog
+    from sim.campaign.runner import RunConfig, print_record, run_campaign
+
+    why = None
+    if a.missions < 1:
+        why = f"--missions must be >= 1, got {a.missions}"
+    elif a.workers is not None and a.workers < 1:
+        why = f"--workers must be >= 1, got {a.workers}"
+    elif not 0 < a.time_scale <= 16:
+        why = f"--time-scale must be in (0, 16], got {a.time_scale}"
+    elif a.scenario_set not in SCENARIO_SETS:
+        why = f"--scenario-set {a.scenario_set!r}: not one of {', '.join(SCENARIO_SETS)}"
+    elif a.out.exists() and not a.out.is_dir():
+        why = f"-o {a.out}: exists and is not a folder"
+    elif not a.stall_s > 0 or (a.timeout_s is not None and not a.timeout_s > 0):
+        why = "--stall-s and --timeout-s must be > 0"
+    if why:
+        print(f"asv campaign run: {why}", file=sys.stderr)
+        return 2
+    logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="%(name)s: %(message)s")
+    cfg = RunConfig(time_scale=a.time_scale, stall_s=a.stall_s, timeout_s=a.timeout_s)
+    run_campaign(
+        a.out, a.missions, a.seed, a.workers, a.scenario_set, cfg=cfg, on_record=print_record
+    )
+    records = ResultsLog(a.out).records()
+    files = write_report(a.out, records)
+    print(json.dumps(summarize(records)))
+    print(f"report: {files['md']}", file=sys.stderr)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="asv campaign", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run", help="run randomized simulated missions")
+    r.add_argument("--missions", type=int, required=True, help="number of missions")
+    r.add_argument("--seed", type=int, default=0, help="campaign seed (world seeds S*1000+i)")
+    r.add_argument("--workers", type=int, default=None, help="parallel stacks (default cores/2)")
+    r.add_argument("--scenario-set", default="random", help=f"one of {', '.join(SCENARIO_SETS)}")
+    r.add_argument("-o", "--out", type=Path, required=True, help="campaign folder")
+    r.add_argument("--time-scale", type=float, default=2.0, help="clock s per wall s (2)")
+    r.add_argument("--stall-s", type=float, default=180.0, help="clock s without progress")
+    r.add_argument("--timeout-s", type=float, default=None, help="wall-clock cap per mission")
+    rep = sub.add_parser("report", help="write DIR/report/ from DIR/results.jsonl")
+    rep.add_argument("dir", help="campaign folder")
+    a, rest = ap.parse_known_args(argv)
+    if a.cmd == "report":
+        from sim.campaign.report import main as report_main
+
+        return report_main([a.dir, *rest])
+    if rest:
+        ap.error(f"unrecognized arguments: {' '.join(rest)}")
+    return _run(a)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
