@@ -12,13 +12,13 @@ One mission (:func:`run_one`): :func:`sim.campaign.world.draw_mission` writes it
 (lake, graph, exact policy, scenario with the drawn truth and the scattered obstacles)
 under ``DIR/missions/<set>-<seed:05d>/``, then :func:`sim.mission.run_mission` runs the
 whole onboard stack and the simulator on their own free loopback ports and vehicle id (so
-missions run side by side) at ``time_scale``; the executor's report lands in
-``.../run/``. The run is watched for a **stall** (:class:`StallRule`): the boat within ``stall_radius_m`` (3 m) for
-``stall_s`` (180) clock seconds while not sampling ends it with the intervention "stalled";
-running past the wall-clock cap (``run_mission``'s timeout) is the intervention
-"wall-clock cap"; operator commands in the executor's report count as they are. The
-planner's infeasible time integrates its ``no_path_ms`` health counter (the time since it
-last had a path) over the run.
+missions run side by side) at ``time_scale``; the executor's report lands in ``.../run/``.
+The run is watched for a **stall** (:class:`StallRule`): the boat within
+``stall_radius_m`` (3 m) for ``stall_s`` (180) clock seconds while not sampling ends it
+with the intervention "stalled"; running past the wall-clock cap (``run_mission``'s
+timeout) is the intervention "wall-clock cap"; operator commands in the executor's report
+count as they are. The planner's infeasible time integrates its ``no_path_ms`` health
+counter (the time since it last had a path) over the run.
 
 The campaign (:func:`run_campaign`): missions ``0..N-1`` with seeds ``S * 1000 + i``, the
 finished ones (``results.jsonl``) skipped, the rest run by ``workers`` processes (a local
