@@ -8,7 +8,7 @@ Runs :func:`sim.campaign.runner.run_campaign` into ``out/campaign-quick`` (or
 :func:`sim.campaign.report.summarize`'s keys: ``missions``, ``completed_rate``,
 ``interventions_per_mission``, ``collisions``, ``rock_garden_success`` (None until the
 rock-garden scenario set runs), ``edge_decisions_correct_rate``, plus ``wall_s``.
-``--quick`` draws the smallest lakes (2.5-3 m cells: 300-360 m across, two targets).
+``--quick`` draws the smallest lakes (1.5 m cells: 180 m across, two targets, ~200 m missions).
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ def main(argv: list[str] | None = None) -> int:
 
     out = a.out or ROOT / "out" / ("campaign-quick" if a.quick else "campaign")
     n = QUICK_MISSIONS if a.quick else FULL_MISSIONS
-    wcfg = WorldConfig(res_m=(2.5, 3.0), n_targets=(2, 2)) if a.quick else WorldConfig()
+    wcfg = WorldConfig(res_m=(1.5, 1.5), n_targets=(2, 2)) if a.quick else WorldConfig()
     t0 = time.monotonic()
     run_campaign(out, n, a.seed, workers=1, wcfg=wcfg, cfg=RunConfig(), on_record=print_record)
     records = ResultsLog(out).records()

@@ -114,9 +114,14 @@ class InfeasibleClock:
 
 
 def success(spec: MissionSpec, rec: dict) -> bool:
-    """The scenario set's success rule; ``random``: completed, no collision and no
-    intervention."""
-    return bool(rec["completed"]) and rec["collisions"] == 0 and rec["interventions"] == 0
+    """The scenario set's success rule; ``random``: completed with every target reachable in
+    the drawn world sampled, no collision and no intervention."""
+    return (
+        bool(rec["completed"])
+        and rec["targets_sampled"] >= spec.targets_reachable
+        and rec["collisions"] == 0
+        and rec["interventions"] == 0
+    )
 
 
 def run_one(spec: MissionSpec, root: Path, cfg: RunConfig) -> MissionRecord:
@@ -157,6 +162,7 @@ def run_one(spec: MissionSpec, root: Path, cfg: RunConfig) -> MissionRecord:
     truth = {str(k): v for k, v in spec.truth.items()}
     correct, wrong = score_edges({k: v for k, v in decided.items() if k in truth}, truth)
     rec = {
+        "targets_sampled": _count(report.get("targets_sampled")),
         "completed": bool(report.get("completed")) and not stops,
         "collisions": int(report.get("collisions", 0)),
         "interventions": len(reasons),
@@ -169,7 +175,7 @@ def run_one(spec: MissionSpec, root: Path, cfg: RunConfig) -> MissionRecord:
         status="finished",
         error=None,
         completed=rec["completed"],
-        targets_sampled=int(report.get("targets_sampled", 0)),
+        targets_sampled=rec["targets_sampled"],
         targets_reachable=int(spec.targets_reachable),
         collisions=rec["collisions"],
         interventions=rec["interventions"],
@@ -187,6 +193,11 @@ def run_one(spec: MissionSpec, root: Path, cfg: RunConfig) -> MissionRecord:
         report_dir=os.path.relpath(run_dir, root),
         track_png=os.path.relpath(png, root) if png.is_file() else None,
     )
+
+
+def _count(v: object) -> int:
+    """A report's target field: a list of target ids (the executor's report), or a count."""
+    return len(v) if isinstance(v, list) else int(v or 0)  # type: ignore[arg-type]
 
 
 def mission_ids(n: int, seed: int, scenario_set: str) -> list[tuple[str, int]]:

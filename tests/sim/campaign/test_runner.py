@@ -136,3 +136,16 @@ def test_cli_refusals(tmp_path: Path, capsys) -> None:
         assert main(argv) == 2
         assert what in capsys.readouterr().err
     assert not (tmp_path / "c").exists()
+
+
+def test_success_needs_every_reachable_target_and_no_incident() -> None:
+    from types import SimpleNamespace
+
+    from sim.campaign.runner import success
+
+    spec = SimpleNamespace(targets_reachable=2)
+    ok = {"completed": True, "targets_sampled": 2, "collisions": 0, "interventions": 0}
+    assert success(spec, ok)  # type: ignore[arg-type]
+    for change in ({"targets_sampled": 1}, {"collisions": 1}, {"interventions": 1},
+                   {"completed": False}):  # fmt: skip
+        assert not success(spec, {**ok, **change})  # type: ignore[arg-type]
