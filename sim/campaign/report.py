@@ -339,16 +339,19 @@ def _none0(x: float | None) -> float:
     return 0.0 if x is None else x
 
 
+def _bars_figure(n: int) -> tuple[Any, Any, np.ndarray]:
+    """A figure for ``n`` groups of bars, wide enough for their labels; (fig, ax, x)."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(max(6.5, 1.3 * n + 2), 4.2), dpi=DPI, layout="constrained")
+    return fig, ax, np.arange(n)
+
+
 def plot_success(summary: dict[str, Any], path: Path) -> Path:
     """Bars of the completed and success rates per scenario set, the paper's rock-garden
     0.70 and the target 0.95 dashed."""
-    plt = _pyplot()
     sets = summary["scenario_sets"]
     names = list(sets)
-    x = np.arange(len(names))
-    fig, ax = plt.subplots(
-        figsize=(max(6.5, 1.3 * len(names) + 2), 4.2), dpi=DPI, layout="constrained"
-    )
+    fig, ax, x = _bars_figure(len(names))
     w = 0.38
     ax.bar(x - w / 2, [_none0(sets[n]["completed_rate"]) for n in names], w, label="completed")
     ax.bar(x + w / 2, [_none0(sets[n]["success_rate"]) for n in names], w, label="success")
@@ -371,13 +374,9 @@ def plot_success(summary: dict[str, Any], path: Path) -> Path:
 
 def plot_interventions(summary: dict[str, Any], path: Path) -> Path:
     """Bars of the interventions per mission per scenario set, the paper's 2/7 dashed."""
-    plt = _pyplot()
     sets = summary["scenario_sets"]
     names = list(sets)
-    x = np.arange(len(names))
-    fig, ax = plt.subplots(
-        figsize=(max(6.5, 1.3 * len(names) + 2), 4.2), dpi=DPI, layout="constrained"
-    )
+    fig, ax, x = _bars_figure(len(names))
     ax.bar(x, [_none0(sets[n]["interventions_per_mission"]) for n in names], 0.6, color="#ff7f0e")
     ax.axhline(
         PAPER["interventions_per_mission"],
