@@ -145,6 +145,12 @@ class DeviceLink:
         marks = [t for t in (self.t_success, self.t_attempt, self.t_failure) if t is not None]
         return max(marks) + self.retry_interval_s if marks else -math.inf
 
+    def retry_in(self, now: float) -> float:
+        """Seconds (of ``now``'s clock) until the next reopen is due; 0 when it is due, up,
+        or never tried."""
+        at = self.retry_at
+        return 0.0 if at is None or math.isinf(at) else max(at - now, 0.0)
+
     def should_retry(self, now: float) -> bool:
         """True when the link is not up and a (re)open attempt is due at ``now``."""
         at = self.retry_at

@@ -36,7 +36,6 @@ read → publish.
 
 from __future__ import annotations
 
-import math
 import sys
 import threading
 import time
@@ -183,9 +182,8 @@ class CameraNode(Service):
     # -- the frame -------------------------------------------------------------------------
     def _tick(self) -> None:
         if self.step() is None and not self.source.is_open and not self._stopped.is_set():
-            at = self.link.retry_at  # waiting to reopen: sleep (interruptible), not spin
-            left = 0.0 if at is None or math.isinf(at) else at - clock.monotonic()
-            self._stopped.wait(min(max(clock.to_wall(left), 0.0), 0.1))
+            # Waiting to reopen: sleep (interruptible by stop), not spin.
+            self._stopped.wait(min(clock.to_wall(self.link.retry_in(clock.monotonic())), 0.1))
 
     def _refresh_status(self) -> None:
         if self.link.is_lost:

@@ -47,7 +47,6 @@ ping (the device's time included); ``loop_hz``: pings per second.
 
 from __future__ import annotations
 
-import math
 import sys
 import threading
 from dataclasses import dataclass, field
@@ -285,9 +284,7 @@ class SonarNode(Service):
     def _ping_tick(self) -> None:
         if self.ping_once() is None and not self.p360.is_open and not self._stopped.is_set():
             # Waiting to retry: sleep a little (interruptible by stop) instead of spinning.
-            at = self.d360.retry_at
-            left = 0.0 if at is None or math.isinf(at) else at - clock.monotonic()
-            self._stopped.wait(min(max(clock.to_wall(left), 0.0), 0.1))
+            self._stopped.wait(min(clock.to_wall(self.d360.retry_in(clock.monotonic())), 0.1))
 
     def ping_once(self) -> PingResult | None:
         """One ping at the sweep's next angle: publish scan + obstacles; the result, or None

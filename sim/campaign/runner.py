@@ -108,8 +108,8 @@ class InfeasibleClock:
 
     def __call__(self, m: Health) -> None:
         wait_s = m.counters.get("no_path_ms", 0) / 1e3
-        # The counter restarts at 0 when a path comes: add what it grew since the last one.
-        self.seconds += max(0.0, wait_s - self.last) if wait_s >= self.last else wait_s
+        # It grew since the last message, or restarted (a path came, then none again).
+        self.seconds += wait_s - self.last if wait_s >= self.last else wait_s
         self.last = wait_s
 
 
