@@ -270,6 +270,12 @@ def load_record(state_dir: str | Path, policy: str | Path | None = None) -> Miss
         raise ReportError(f"corrupt executor state file {sp}: no state object")
     key = "policy_path" if "policy_path" in inner else "policy"
     pp = Path(policy) if policy is not None else _resolve(d, inner.get(key), key, sp)
+    if policy is not None and inner.get("policy_original") not in (None, inner.get(key)):
+        # The mission's own policy file names the mission; after a replan the walker
+        # walks the state's current (replan) policy.
+        op = _resolve(d, inner["policy_original"], "policy_original", sp)
+        if op.resolve() == pp.resolve():
+            pp = _resolve(d, inner.get(key), key, sp)
     try:
         pol = Policy.load(pp)
         state = statefile.load(sp, statefile.policy_hash(pp))

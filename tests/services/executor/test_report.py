@@ -325,6 +325,16 @@ def test_report_of_a_replanned_mission(tmp_path: Path) -> None:
     assert r["policy"].endswith("tiny.replan-1.policy.json")
     write_report(tmp_path)
     assert "## Replans" in (tmp_path / REPORT_MD).read_text()
+    # Named by the mission's own (original) policy, as `asv mission run` does: the
+    # walker's replan policy is read, not refused for its hash.
+    by_original = summarise(load_record(tmp_path, tmp_path / "tiny.policy.json"))
+    assert by_original["policy"].endswith("tiny.replan-1.policy.json")
+    assert by_original["removed_edges"] == r["removed_edges"]
+    other = Policy.load(tmp_path / "tiny.policy.json")
+    other.solver["seconds"] += 1.0  # a different file: still refused for its hash
+    other.save(tmp_path / "other.policy.json")
+    with pytest.raises(ReportError, match="refusing"):
+        load_record(tmp_path, tmp_path / "other.policy.json")
     assert (tmp_path / REPORT_PNG).read_bytes()[:4] == b"\x89PNG"
 
 
