@@ -183,6 +183,15 @@ class WorldConfig:
     gps_zone_hdop: Range = (2.5, 5.0)
     min_clear_m: float = 15.0
     """No obstacle nearer than this to the start or a target (surface distance)."""
+    channel_depth_m: float = 2.5
+    """Depth (m) the simulated lake has along the middle of every open stochastic edge
+    (the synth's strait is a dredged channel with steep banks): the bathymetry's slope
+    (``sim.scenario`` ``[bathymetry]``, depth = slope x distance to shore) is raised from
+    ``bathymetry_slope`` until the channel's centre line is this deep. With the gentle
+    default slope a 5-10 m strait is 0.2-0.4 m deep - at the sim boat's 0.3 m draft - and
+    the mapper's shallow-water dilation (2 m) closes it for the planner."""
+    bathymetry_slope: float = 0.08
+    """The lake's depth gradient (m per m from the shore) where no channel needs more."""
     min_gap_radii: float = 4.0
     """No rock or log closes a passage: an opening of this many clearance radii of the
     vehicle (4: twice its clearance diameter) stays between any two graph nodes that had
@@ -203,13 +212,14 @@ class WorldConfig:
                 raise ValueError(f"{f.name} {v!r} must be a finite number")
         positive = ("res_m", "clearance_m", "windy_distance_m", "solve_time_limit_s")
         positive += ("rock_radius_m", "log_length_m", "log_radius_m", "patch_radius_m")
-        positive += ("gust_tau_s", "gps_zone_radius_m", "min_gap_radii")
+        positive += ("gust_tau_s", "gps_zone_radius_m", "min_gap_radii", "bathymetry_slope")
         for name in positive:
             if not min(_pair(getattr(self, name))) > 0:
                 raise ValueError(f"{name} {getattr(self, name)!r} must be > 0")
         at_least_zero = ("rocks_per_km", "logs_per_km", "weed_per_km", "lily_per_km")
         at_least_zero += ("offset_m", "wind_speed_mps", "gust_std_mps", "gps_sigma_m")
         at_least_zero += ("gps_zone_sigma_m", "gps_zone_hdop", "min_clear_m", "gps_zones")
+        at_least_zero += ("channel_depth_m",)
         for name in at_least_zero:
             if not min(_pair(getattr(self, name))) >= 0:
                 raise ValueError(f"{name} {getattr(self, name)!r} must be >= 0")
@@ -540,6 +550,44 @@ class _Space:
         return True
 
 
+def channel_slope(cfg: WorldConfig, world: World, channels: Sequence[np.ndarray]) -> float:
+    """The bathymetry slope (m/m) that makes the middle of every channel the polylines
+    ``channels`` (ENU m: the open stochastic edges' paths) run through at least
+    ``cfg.channel_depth_m`` deep; at least ``cfg.bathymetry_slope``.
+
+    The true world's depth is slope x distance to the shore (``sim.world``). At every
+    0.5 m of a path the water is measured across it (perpendicular, out to ``R =
+    channel_depth_m / bathymetry_slope`` each side, beyond which the default slope is deep
+    enough anyway): the channel's middle lies half its width from either bank, so a path
+    hugging one bank of a strait still measures the strait's half-width."""
+    reach = cfg.channel_depth_m / cfg.bathymetry_slope
+    offsets = np.arange(0.5, reach + 1e-9, 0.5)
+    slope = cfg.bathymetry_slope
+    for p in channels:
+        seg = np.hypot(*np.diff(p, axis=0).T)
+        keep = np.r_[True, seg > 1e-9]
+        p, seg = p[keep], seg[seg > 1e-9]
+        if len(p) < 2:
+            continue
+        cum = np.r_[0.0, np.cumsum(seg)]
+        s = np.arange(0.0, float(cum[-1]) + 1e-9, 0.5)
+        x, y = np.interp(s, cum, p[:, 0]), np.interp(s, cum, p[:, 1])
+        k = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1)
+        tx, ty = (p[k + 1, 0] - p[k, 0]) / seg[k], (p[k + 1, 1] - p[k, 1]) / seg[k]
+        width = np.zeros(len(s))
+        for side in (-1.0, 1.0):  # metres of water from the path to the first land
+            wx = x[:, None] - side * ty[:, None] * offsets
+            wy = y[:, None] + side * tx[:, None] * offsets
+            wet = world.is_water(wx, wy)
+            run = np.where(wet.all(axis=1), len(offsets), np.argmin(wet, axis=1))
+            width += 0.5 * run
+        on = world.is_water(x, y)  # the blocked part of a closed strait is land
+        if on.any():
+            half = 0.5 * float(width[on].min())
+            slope = max(slope, cfg.channel_depth_m / max(half, 0.5))
+    return round(slope, 3)
+
+
 def _r2(x: float) -> float:
     return round(float(x), 2)
 
@@ -782,6 +830,10 @@ def draw_mission(
             "gust_tau_s": _r2(rng.uniform(*cfg.gust_tau_s)),
         }
         camera_seed = int(rng.integers(2**31 - 1))
+        open_lines = [
+            _line(graph, e) for i, e in enumerate(graph.stochastic_edges) if truth[i] == "T"
+        ]
+        slope = channel_slope(cfg, world, open_lines)
     with _step(seed, "write", progress):
         scenario = {
             "name": mission_id,
@@ -789,6 +841,7 @@ def draw_mission(
             "edges": {"seed": seed, "blocked": edges.blocked, "open": edges.open},
             "wind": wind,
             "gps": {"sigma_m": cfg.gps_sigma_m},
+            "bathymetry": {"slope": slope},
             "boat": {"yaw_deg": round(math.degrees(yaw), 1)},
             "camera": {"seed": camera_seed},
             "gps_zone": zones,

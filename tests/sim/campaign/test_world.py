@@ -9,6 +9,7 @@ import itertools
 import json
 import math
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import networkx as nx
@@ -253,3 +254,40 @@ def test_an_obstacle_may_not_close_a_passage() -> None:
     assert not rock(50.0, 31.5, 0.6)  # 2.9 m between the two: shut
     assert rock(20.0, 20.0, 2.0)  # open water
     assert space.groups[0] == space.groups[1] != 0
+
+
+def test_the_channel_slope_makes_the_middle_of_a_narrow_channel_deep_enough() -> None:
+    w = _channel_world()  # the channel: 6 m wide (y 27..33 m), the pools 40 m
+    cfg = WorldConfig()  # channel_depth_m 2.5, bathymetry_slope 0.08
+    hugging = np.array([[20.0, 28.0], [80.0, 28.0]])  # 1 m off the channel's south bank
+    s = cw.channel_slope(cfg, w, [hugging])
+    # the channel's middle, 3 m from either bank, is at least 2.5 m deep; a cell's
+    # discretisation makes it deeper, never shallower
+    assert 3.0 * s >= cfg.channel_depth_m
+    assert 2.5 * s <= cfg.channel_depth_m * 1.01
+    in_pool = np.array([[10.0, 30.0], [30.0, 30.0]])  # the pool's middle is 20 m off shore
+    assert cw.channel_slope(cfg, w, [in_pool]) == pytest.approx(2.5 / 20.0, rel=0.05)
+    assert cw.channel_slope(replace(cfg, channel_depth_m=1.0), w, [in_pool]) == 0.08
+    assert cw.channel_slope(cfg, w, []) == 0.08
+
+
+def test_an_open_strait_is_deep_enough_in_its_middle_a_closed_one_keeps_the_slope(
+    drawn: dict[int, MissionSpec], worlds: dict[int, World]
+) -> None:
+    cfg = WorldConfig()
+    for s, spec in drawn.items():
+        slope = load_scenario(spec.scenario).bathymetry.slope
+        w = worlds[s]
+        g = w.graph
+        opened = [i for i, v in spec.truth.items() if v == "T"]
+        if not opened:
+            assert slope == cfg.bathymetry_slope
+            continue
+        for i in opened:
+            p = cw._line(g, g.stochastic_edges[i])
+            mid = 0.5 * (p[0] + p[-1])
+            t = (p[-1] - p[0]) / np.hypot(*(p[-1] - p[0]))
+            o = np.arange(-30.0, 30.0, 0.25)
+            x, y = mid[0] - o * t[1], mid[1] + o * t[0]  # across the strait's middle
+            assert w.depth(x, y).max() >= cfg.channel_depth_m - 1e-6
+        assert slope > cfg.bathymetry_slope
