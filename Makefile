@@ -27,7 +27,7 @@ $(STAMP): pyproject.toml Makefile
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q "$(TORCH_PIN)"
-	$(PY) -m pip install -q -e '.[atom,jetson,sim,offline,test]'
+	$(PY) -m pip install -q -e '.[atom,jetson,sim,offline,ray,test]'
 	@touch $(STAMP)
 
 demo: $(STAMP)

@@ -1,6 +1,7 @@
 """Per-host extras (pyproject.toml): each host's extra, with the base dependencies,
 covers every third-party module its processes import (transitively, read from the source
-by tools/importgraph.py), and the Atom's does not install torch."""
+by tools/importgraph.py), and the Atom's does not install torch; an optional feature's
+extra (ray), with its host's, covers the modules of the feature, which no host needs."""
 
 from __future__ import annotations
 
@@ -33,12 +34,19 @@ def _name(requirement: str) -> str:
     return requirement.strip().lower()
 
 
-def closure(roots: list[str]) -> set[str]:
+# Optional features: extra -> (the host it is installed beside, its modules). They import
+# the extra's packages only when the feature is asked for (and name the extra without
+# them), so a host's check leaves them out and the feature's check covers them.
+FEATURES = {"ray": ("sim", ["sim.campaign.raypool"])}
+FEATURE_MODULES = frozenset(m for _, mods in FEATURES.values() for m in mods)
+
+
+def closure(roots: list[str], skip: frozenset[str] = frozenset()) -> set[str]:
     todo = [m for r in roots for m in FIRST if m == r or (r.endswith(".") and m.startswith(r))]
     seen: set[str] = set()
     while todo:
         m = todo.pop()
-        if m not in seen:
+        if m not in seen and m not in skip:
             seen.add(m)
             todo.extend(FIRST[m])
     return seen
@@ -65,10 +73,22 @@ def declared(extra: str) -> set[str]:
 
 @pytest.mark.parametrize("host", sorted(HOSTS))
 def test_each_hosts_extra_covers_what_its_processes_import(host: str) -> None:
-    modules = closure(HOSTS[host])
+    modules = closure(HOSTS[host], skip=FEATURE_MODULES)
     assert modules, f"{host}: no module found for {HOSTS[host]}"
     need = distributions(modules)
     assert need <= declared(host), f"{host} lacks {sorted(need - declared(host))}"
+
+
+@pytest.mark.parametrize("feature", sorted(FEATURES))
+def test_each_features_extra_covers_its_modules_and_no_host_installs_it(feature: str) -> None:
+    host, roots = FEATURES[feature]
+    modules = closure(roots)
+    assert set(roots) <= modules, f"{feature}: no module found for {roots}"
+    own = {_name(r) for r in PYPROJECT["optional-dependencies"][feature]}
+    need = distributions(modules)
+    assert need <= declared(host) | own, f"{feature} lacks {sorted(need - declared(host) - own)}"
+    for h in HOSTS:
+        assert not own & declared(h), f"{h}'s extra installs {sorted(own & declared(h))}"
 
 
 def test_the_atom_installs_no_torch_and_imports_none() -> None:

@@ -1,20 +1,25 @@
 """``asv campaign ...``: randomized simulated missions and their report (issue 25).
 
-    asv campaign run --missions N --seed S [--workers W] [--scenario-set random] -o DIR
-                     [--time-scale 2] [--stall-s 180] [--timeout-s S]
+    asv campaign run --missions N --seed S [--workers W | --ray ADDRESS]
+                     [--scenario-set random] -o DIR [--time-scale 2] [--stall-s 180]
+                     [--timeout-s S]
     asv campaign report DIR
 
 ``run`` draws missions ``0..N-1`` (world seeds ``S * 1000 + i``: a synthetic lake, its
 exact policy, the true edge outcomes, unmapped obstacles, wind, GPS-degraded zones;
 :mod:`sim.campaign.world`), runs each on its own isolated stack (:mod:`sim.campaign.runner`:
-free loopback ports, a random vehicle id, ``W`` at a time, default one per two cores) and
-appends one JSON line per finished mission to ``DIR/results.jsonl``; a rerun skips the
-finished ones. A line per mission goes to stderr as it finishes, then the campaign's
+free loopback ports, a random vehicle id, ``W`` at a time, default one per two cores; or,
+with ``--ray``, as Ray tasks of 2 CPUs each on the cluster at ``ADDRESS``: ``auto``,
+``host:6379``, ``ray://host:10001``, or ``local`` for a loopback-only instance on this
+machine, :mod:`sim.campaign.raypool`, the optional extra ``asv-nav[ray]``) and appends
+one JSON line per finished mission to ``DIR/results.jsonl``; a rerun skips the finished
+ones. A line per mission goes to stderr as it finishes, then the campaign's
 figures (:func:`sim.campaign.report.summarize`) as JSON on stdout; the report is written
 (``DIR/report/``) at the end. ``report`` rewrites the report from ``results.jsonl``.
 
-Refusals (exit 2, one line): ``--missions`` < 1, ``--workers`` < 1, a ``--time-scale``
-outside (0, 16], an unknown scenario set, ``-o`` that is a file.
+Refusals (exit 2, one line): ``--missions`` < 1, ``--workers`` < 1, ``--ray`` with
+``--workers`` or with an empty address, ``--ray`` without Ray installed, a
+``--time-scale`` outside (0, 16], an unknown scenario set, ``-o`` that is a file.
 """
 
 from __future__ import annotations
@@ -40,6 +45,10 @@ def _run(a: argparse.Namespace) -> int:
         why = f"--missions must be >= 1, got {a.missions}"
     elif a.workers is not None and a.workers < 1:
         why = f"--workers must be >= 1, got {a.workers}"
+    elif a.ray is not None and a.workers is not None:
+        why = "--ray and --workers exclude each other (Ray places the missions by their CPUs)"
+    elif a.ray is not None and not a.ray.strip():
+        why = "--ray needs an address: auto, HOST:PORT, ray://HOST:PORT or local"
     elif not 0 < a.time_scale <= 16:
         why = f"--time-scale must be in (0, 16], got {a.time_scale}"
     elif a.scenario_set not in SCENARIO_SETS:
@@ -48,13 +57,28 @@ def _run(a: argparse.Namespace) -> int:
         why = f"-o {a.out}: exists and is not a folder"
     elif not a.stall_s > 0 or (a.timeout_s is not None and not a.timeout_s > 0):
         why = "--stall-s and --timeout-s must be > 0"
+    executor = None
+    if not why and a.ray is not None:
+        from sim.campaign.raypool import RayExecutor, RayMissingError
+
+        try:
+            executor = RayExecutor(a.ray.strip())
+        except RayMissingError as e:
+            why = str(e)
     if why:
         print(f"asv campaign run: {why}", file=sys.stderr)
         return 2
     logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="%(name)s: %(message)s")
     cfg = RunConfig(time_scale=a.time_scale, stall_s=a.stall_s, timeout_s=a.timeout_s)
     run_campaign(
-        a.out, a.missions, a.seed, a.workers, a.scenario_set, cfg=cfg, on_record=print_record
+        a.out,
+        a.missions,
+        a.seed,
+        a.workers,
+        a.scenario_set,
+        cfg=cfg,
+        on_record=print_record,
+        executor=executor,
     )
     records = ResultsLog(a.out).records()
     files = write_report(a.out, records)
@@ -70,6 +94,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     r.add_argument("--missions", type=int, required=True, help="number of missions")
     r.add_argument("--seed", type=int, default=0, help="campaign seed (world seeds S*1000+i)")
     r.add_argument("--workers", type=int, default=None, help="parallel stacks (default cores/2)")
+    r.add_argument(
+        "--ray",
+        metavar="ADDRESS",
+        default=None,
+        help="run the missions as Ray tasks of 2 CPUs: auto, HOST:PORT, ray://HOST:PORT, local",
+    )
     r.add_argument("--scenario-set", default="random", help=f"one of {', '.join(SCENARIO_SETS)}")
     r.add_argument("-o", "--out", type=Path, required=True, help="campaign folder")
     r.add_argument("--time-scale", type=float, default=2.0, help="clock s per wall s (2)")
