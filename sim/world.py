@@ -407,9 +407,12 @@ def build_world(
         line = _polyline(graph, e)
         mid, tan = _point_at(line, 0.5)
         if e.kind == "pinch":
-            # A shoal across the channel: find the channel's centre near the path's middle
-            # (the water cell farthest from land within 30 m), then every water cell within
-            # 1.5 x its half-width + 3 m of it becomes land.
+            # A shoal across the channel: find the channel's centre at the path's middle
+            # (the water cell farthest from land on the cross-section through it, within
+            # 30 m, in the water run nearest the path), then every water cell within
+            # 1.5 x its half-width + 3 m of it becomes land. (The farthest water within a
+            # 30 m disc could lie in the basin beside a short strait: its disc then bit
+            # the basin and buried the strait's end nodes.)
             c0 = int((mid[0] - x0) / res_m)
             r0 = int((mid[1] - y0) / res_m)
             m = int(150.0 / res_m)
@@ -417,14 +420,28 @@ def build_world(
             cs = slice(max(0, c0 - m), min(water.shape[1], c0 + m))
             win = water[rs, cs]
             dist = ndimage.distance_transform_edt(win) * res_m
+            o = np.arange(-30.0, 30.0 + 1e-9, 0.5 * res_m)
+            qr = np.floor((mid[1] + o * tan[0] - y0) / res_m).astype(int) - rs.start
+            qc = np.floor((mid[0] - o * tan[1] - x0) / res_m).astype(int) - cs.start
+            ok = (qr >= 0) & (qr < win.shape[0]) & (qc >= 0) & (qc < win.shape[1])
+            d_q = np.where(ok, dist[np.clip(qr, 0, win.shape[0] - 1),
+                                    np.clip(qc, 0, win.shape[1] - 1)], 0.0)  # fmt: skip
+            runs, n_runs = ndimage.label(d_q > 0)
+            if n_runs:  # the water run on the cross-section nearest the path's middle
+                wet = np.nonzero(runs)[0]
+                run = runs[wet[np.argmin(np.abs(o[wet]))]]
+                j = int(np.argmax(np.where(runs == run, d_q, -1.0)))
+                kr, kc = int(qr[j]), int(qc[j])
+            else:
+                kr = min(max(r0 - rs.start, 0), win.shape[0] - 1)
+                kc = min(max(c0 - cs.start, 0), win.shape[1] - 1)
+            half = float(dist[kr, kc])
+            rad = 1.5 * max(half, res_m) + 3.0
             yy, xx = np.mgrid[rs, cs]
             cx = (xx + 0.5) * res_m + x0
             cy = (yy + 0.5) * res_m + y0
-            near = np.hypot(cx - mid[0], cy - mid[1]) <= 30.0
-            k = int(np.argmax(np.where(near, dist, -1.0)))
-            half = float(dist.flat[k])
-            rad = 1.5 * max(half, res_m) + 3.0
-            win &= ~(np.hypot(cx - cx.flat[k], cy - cy.flat[k]) <= rad)
+            kx, ky = float(cx[kr, kc]), float(cy[kr, kc])
+            win &= ~(np.hypot(cx - kx, cy - ky) <= rad)
         else:
             a, _ = _point_at(line, 0.3)
             b, _ = _point_at(line, 0.7)

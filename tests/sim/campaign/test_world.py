@@ -291,3 +291,22 @@ def test_an_open_strait_is_deep_enough_in_its_middle_a_closed_one_keeps_the_slop
             x, y = mid[0] - o * t[1], mid[1] + o * t[0]  # across the strait's middle
             assert w.depth(x, y).max() >= cfg.channel_depth_m - 1e-6
         assert slope > cfg.bathymetry_slope
+
+
+def test_a_blocked_straits_shoal_closes_it_and_leaves_its_ends_in_water(
+    tmp_path: Path,
+) -> None:
+    """Campaign random-01001 (quick set, 2.5 m cells): the shoal's disc was centred on the
+    farthest water within 30 m of the strait's middle - in the basin beside the short
+    strait - and buried the pinch's end node, so the boat could not reach it."""
+    spec = draw_mission(tmp_path, 1001, cfg=WorldConfig(res_m=(2.5, 2.5), n_targets=(2, 2)))
+    assert spec.truth == {0: "U"}
+    w = build_world(load_scenario(spec.scenario))
+    g = w.graph
+    assert g.xy is not None
+    e = g.stochastic_edges[0]
+    ends = np.asarray(g.xy, float)[[e.u, e.v]]
+    assert w.is_water(ends[:, 0], ends[:, 1]).all()
+    lab, _ = ndimage.label(w.grid.water)
+    (r0, r1), (c0, c1), _ = w.grid.index(ends[:, 0], ends[:, 1])
+    assert lab[r0, c0] != lab[r1, c1]  # still closed
