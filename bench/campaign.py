@@ -1,14 +1,17 @@
 """The autonomy campaign's benchmark (issue 25): JSON on stdout, logs on stderr.
 
-    python bench/campaign.py --quick          # 4 random missions, < 10 minutes
-    python bench/campaign.py                  # the full campaign (hours: the only long bench)
+    python bench/campaign.py --quick          # 4 random missions (~18 min on 2 cores)
+    python bench/campaign.py                  # the full campaign (150 missions: many hours)
 
 Runs :func:`sim.campaign.runner.run_campaign` into ``out/campaign-quick`` (or
 ``out/campaign``; a rerun skips the finished missions) and prints
 :func:`sim.campaign.report.summarize`'s keys: ``missions``, ``completed_rate``,
 ``interventions_per_mission``, ``collisions``, ``rock_garden_success`` (None until the
 rock-garden scenario set runs), ``edge_decisions_correct_rate``, plus ``wall_s``.
-``--quick`` draws the smallest lakes (1.5 m cells: 180 m across, two targets, ~200 m missions).
+``--quick`` draws the smallest lakes the issue allows (2.5 m cells: 300 m across, two
+targets, 250-450 m missions); the full run draws :data:`FULL` missions per scenario set
+(``random`` and the hard cases of :mod:`sim.campaign.hardcases`) at the default
+:class:`~sim.campaign.world.WorldConfig`.
 """
 
 from __future__ import annotations
@@ -24,7 +27,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 QUICK_MISSIONS = 4
-FULL_MISSIONS = 50
+FULL = {"random": 50, "rock-garden": 20, "log": 20, "weeds": 20, "canopy": 20, "gusts": 20}
+"""The full campaign: missions per scenario set (issue 25: >= 50 random + 20 per hard case)."""
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -40,10 +44,12 @@ def main(argv: list[str] | None = None) -> int:
     from sim.campaign.world import WorldConfig
 
     out = a.out or ROOT / "out" / ("campaign-quick" if a.quick else "campaign")
-    n = QUICK_MISSIONS if a.quick else FULL_MISSIONS
-    wcfg = WorldConfig(res_m=(1.5, 1.5), n_targets=(2, 2)) if a.quick else WorldConfig()
+    plan = {"random": QUICK_MISSIONS} if a.quick else FULL
+    wcfg = WorldConfig(res_m=(2.5, 2.5), n_targets=(2, 2)) if a.quick else WorldConfig()
     t0 = time.monotonic()
-    run_campaign(out, n, a.seed, workers=1, wcfg=wcfg, cfg=RunConfig(), on_record=print_record)
+    for scenario_set, n in plan.items():
+        run_campaign(out, n, a.seed, workers=1, scenario_set=scenario_set, wcfg=wcfg,
+                     cfg=RunConfig(), on_record=print_record)  # fmt: skip
     records = ResultsLog(out).records()
     write_report(out, records)
     s = summarize(records)

@@ -31,7 +31,9 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-SCENARIO_SETS = ("random",)
+from sim.campaign import hardcases
+
+SCENARIO_SETS = tuple(hardcases.SCENARIO_SETS)
 """The scenario sets ``run`` draws from (the hard cases come with their generators)."""
 
 

@@ -37,8 +37,9 @@ Figures (:func:`summarize`; over the *finished* records, errors counted apart):
   ``median``, ``p90`` (linear interpolation between order statistics, numpy's default),
   ``n``; None figures without any.
 
-A **failure** is a record that errored, did not complete, had a collision, needed an
-intervention, or did not meet its scenario set's success rule; report.md lists each with
+A **failure** is a record that errored, did not complete (unless a hard case's early verdict
+ended it: ``stopped`` "verdict: ..."), had a collision, needed an intervention, or did not
+meet its scenario set's success rule (with the verdict, if any); report.md lists each with
 every reason that applies.
 
 Exit status: 0 when written (the paths are printed); 2, with one line on stderr, for a
@@ -66,6 +67,7 @@ import numpy as np
 
 from common.cli import parse_or_usage
 from common.fileio import atomic_target, atomic_write_bytes, atomic_write_json, atomic_write_text
+from sim.campaign.hardcases import ROCK_GARDEN, VERDICT
 from sim.campaign.results import RESULTS_FILE, MissionRecord, ResultsLog
 
 PROG = "asv campaign report"
@@ -76,7 +78,6 @@ SUCCESS_PNG, INTERVENTIONS_PNG, REGRET_PNG = "success.png", "interventions.png",
 TRACKS_DIR = "tracks"
 MISSION_REPORT_MD = "report.md"
 """A mission's own report in its ``report_dir`` (services/executor/report.py)."""
-ROCK_GARDEN = "rock-garden"
 DPI = 110
 
 PAPER = {
@@ -176,7 +177,8 @@ def failure_reasons(r: MissionRecord) -> list[str]:
     if r.status == "error":
         return [f"error: {r.error}"]
     out = []
-    if not r.completed:
+    verdict = (r.stopped or "").startswith(VERDICT)
+    if not r.completed and not verdict:  # a hard case's verdict ends its run by design
         out.append(f"not completed ({r.targets_sampled}/{r.targets_reachable} targets sampled)")
     if r.collisions:
         out.append(f"{r.collisions} collision{'s' if r.collisions != 1 else ''}")
@@ -184,7 +186,8 @@ def failure_reasons(r: MissionRecord) -> list[str]:
         why = "; ".join(r.intervention_reasons) or "reason not recorded"
         out.append(f"{r.interventions} intervention{'s' if r.interventions != 1 else ''}: {why}")
     if not r.success:
-        out.append(f"the {r.scenario_set} success rule not met")
+        why = f" ({r.stopped})" if verdict else ""
+        out.append(f"the {r.scenario_set} success rule not met{why}")
     return out
 
 

@@ -73,7 +73,10 @@ class MissionRecord:
     folder). ``status`` ``"error"`` (the mission could not be run or its stack failed) needs
     an ``error`` message; a ``"finished"`` one has ``error`` None. ``success``: the scenario
     set's own success rule. ``edges``: stochastic edge id (str) -> ``A``/``T``/``U`` as the
-    executor decided; ``edges_truth``: id -> ``T``/``U`` as drawn."""
+    executor decided; ``edges_truth``: id -> ``T``/``U`` as drawn. ``stopped``: why the run
+    was ended before the mission's end (a stall, the wall-clock cap, or a hard case's
+    ``"verdict: ..."``, ``sim.campaign.hardcases``), None when it ended by itself; optional
+    in a line (older records lack it)."""
 
     mission_id: str
     seed: int
@@ -98,6 +101,7 @@ class MissionRecord:
     wall_s: float
     report_dir: str
     track_png: str | None
+    stopped: str | None = None
     v: int = field(default=SCHEMA_VERSION)
 
     def to_dict(self) -> dict[str, Any]:
@@ -113,6 +117,8 @@ class MissionRecord:
 
 
 FIELDS = tuple(f.name for f in fields(MissionRecord))
+OPTIONAL = {"v": SCHEMA_VERSION, "stopped": None}
+"""Fields a line may leave out, and their values then."""
 _COUNTS = (
     "targets_sampled",
     "targets_reachable",
@@ -158,14 +164,16 @@ def validate(d: Any) -> dict[str, Any]:
     v = d.get("v", SCHEMA_VERSION)
     if v != SCHEMA_VERSION:
         raise RecordError(f"schema version {v!r} (this reader knows v {SCHEMA_VERSION})")
-    missing = [k for k in FIELDS if k not in d and k != "v"]
+    missing = [k for k in FIELDS if k not in d and k not in OPTIONAL]
     if missing:
         raise RecordError(f"missing field(s) {', '.join(missing)}")
     extra = sorted(set(d) - set(FIELDS))
     if extra:
         raise RecordError(f"unexpected field(s) {', '.join(map(str, extra))}")
-    out = dict(d)
+    out = {**OPTIONAL, **d}
     out["v"] = v
+    if out["stopped"] is not None and not isinstance(out["stopped"], str):
+        raise RecordError("stopped: expected a string or null")
     for k in ("mission_id", "scenario_set"):
         if not isinstance(d[k], str) or not d[k]:
             raise RecordError(f"{k}: expected a non-empty string")

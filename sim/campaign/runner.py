@@ -17,8 +17,11 @@ The run is watched for a **stall** (:class:`StallRule`): the boat within
 ``stall_radius_m`` (3 m) for ``stall_s`` (180) clock seconds while not sampling ends it
 with the intervention "stalled"; running past the wall-clock cap (``run_mission``'s
 timeout) is the intervention "wall-clock cap"; operator commands in the executor's report
-count as they are. The planner's infeasible time integrates its ``no_path_ms`` health
-counter (the time since it last had a path) over the run.
+count as they are. A hard case's early verdict (:mod:`sim.campaign.hardcases`: e.g. the
+boat 15 m past the rock garden, the first collision) ends the run as soon as it is known;
+it is recorded as ``stopped`` ("verdict: ..."), the mission not completed but no
+intervention, and the set's success rule reads it. The planner's infeasible time integrates
+its ``no_path_ms`` health counter (the time since it last had a path) over the run.
 
 The campaign (:func:`run_campaign`): missions ``0..N-1`` with seeds ``S * 1000 + i``, the
 finished ones (``results.jsonl``) skipped, the rest run by ``workers`` processes (a local
@@ -43,6 +46,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from common.messages import Health
+from sim.campaign import hardcases
 from sim.campaign.results import MissionRecord, ResultsLog, score_edges
 from sim.campaign.world import MissionSpec, WorldConfig, draw_mission, mission_name
 from sim.mission import SERVICES, MissionRunError, MissionWatch, run_mission
@@ -114,14 +118,27 @@ class InfeasibleClock:
 
 
 def success(spec: MissionSpec, rec: dict) -> bool:
-    """The scenario set's success rule; ``random``: completed with every target reachable in
-    the drawn world sampled, no collision and no intervention."""
-    return (
-        bool(rec["completed"])
-        and rec["targets_sampled"] >= spec.targets_reachable
-        and rec["collisions"] == 0
-        and rec["interventions"] == 0
-    )
+    """The scenario set's success rule (:data:`sim.campaign.hardcases.SCENARIO_SETS`; an
+    unknown set: ``random``'s); ``random``: completed with every target reachable in the
+    drawn world sampled, no collision and no intervention. ``rec``: ``completed``,
+    ``targets_sampled``, ``collisions``, ``interventions``, and for the hard cases
+    ``edges`` (as decided) and ``stopped`` (why the run was ended early)."""
+    return hardcases.success(spec, rec)
+
+
+def stop_rule(spec: MissionSpec, stall: StallRule) -> Callable[[MissionWatch], str | None]:
+    """The run's ``stop`` hook: the stall rule and the scenario set's early verdict (its
+    run hook, e.g. past the rock garden), both asked each time; the stall wins a tie."""
+    case = hardcases.SCENARIO_SETS.get(spec.scenario_set)
+    verdict = case.verdict(spec) if case is not None and case.verdict is not None else None
+    if verdict is None:
+        return stall
+
+    def stop(watch: MissionWatch) -> str | None:
+        stalled, said = stall(watch), verdict(watch)
+        return stalled or said
+
+    return stop
 
 
 def run_one(spec: MissionSpec, root: Path, cfg: RunConfig) -> MissionRecord:
@@ -144,7 +161,7 @@ def run_one(spec: MissionSpec, root: Path, cfg: RunConfig) -> MissionRecord:
                 timeout_s=cfg.timeout_s,
                 progress_s=cfg.progress_s,
                 out=out,
-                stop=stall,
+                stop=stop_rule(spec, stall),
                 watch_setup=lambda w: w.bus.subscribe(
                     "health/planner", infeasible, msg_type=Health
                 ),
@@ -155,7 +172,8 @@ def run_one(spec: MissionSpec, root: Path, cfg: RunConfig) -> MissionRecord:
                 raise
             report = json.loads((run_dir / "report.json").read_text())
             stopped = "wall-clock cap"
-    stops = [stopped] if stopped else []  # the run was ended: stalled, or the cap
+    # The run was ended: stalled, or the cap (interventions), or a hard case's verdict (not).
+    stops = [stopped] if stopped and not hardcases.is_verdict(stopped) else []
     operator = int(report.get("interventions", 0))
     reasons = stops + ["operator command"] * operator
     decided = {str(k): str(v) for k, v in (report.get("edges") or {}).items()}
@@ -163,9 +181,11 @@ def run_one(spec: MissionSpec, root: Path, cfg: RunConfig) -> MissionRecord:
     correct, wrong = score_edges({k: v for k, v in decided.items() if k in truth}, truth)
     rec = {
         "targets_sampled": _count(report.get("targets_sampled")),
-        "completed": bool(report.get("completed")) and not stops,
+        "completed": bool(report.get("completed")) and not stopped,
         "collisions": int(report.get("collisions", 0)),
         "interventions": len(reasons),
+        "edges": decided,
+        "stopped": stopped,
     }
     png = run_dir / "report.png"
     return MissionRecord(
@@ -192,6 +212,7 @@ def run_one(spec: MissionSpec, root: Path, cfg: RunConfig) -> MissionRecord:
         wall_s=round(time.monotonic() - t0, 1),
         report_dir=os.path.relpath(run_dir, root),
         track_png=os.path.relpath(png, root) if png.is_file() else None,
+        stopped=stopped,
     )
 
 
@@ -297,4 +318,6 @@ def print_record(rec: MissionRecord, stream=sys.stderr) -> None:  # noqa: ANN001
         f"{rec.expected_cost_m:.0f}, optimum {rec.optimum_m:.0f}), edges right "
         f"{rec.edge_decisions_correct} wrong {rec.edge_decisions_wrong}"
     )  # fmt: skip
+    if rec.status != "error" and hardcases.is_verdict(rec.stopped):
+        what += f"; {rec.stopped}: {'success' if rec.success else 'failure'}"
     print(f"{rec.mission_id}: {what} [{rec.wall_s:.0f} s]", file=stream, flush=True)

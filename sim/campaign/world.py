@@ -57,6 +57,16 @@ the solver's ``seconds`` in the policy file and ``dir`` in ``mission.json``):
    ``dir/mission.json`` (:meth:`MissionSpec.to_json`), last. Every file is written
    atomically (``common.fileio``).
 
+Scenario sets (``scenario_set``, :data:`sim.campaign.hardcases.SCENARIO_SETS`; an unknown
+one is a WorldError naming the known ones): ``random`` is the steps above. A named hard case
+(``rock-garden``, ``log``, ``weeds``, ``canopy``, ``gusts``) draws the same steps from the
+same Generator (so ``<set>-N`` has the lake, policy, drawn truth, random scatter and camera
+of ``random-N``), with its ``truth_override`` applied at step 5 (before the optimum) and,
+after step 6, its generator (step ``<set>``, drawing from the Generator after the camera's
+seed) giving the obstacles, GPS zones and wind that the scenario holds instead, and what
+it placed, kept in :attr:`MissionSpec.hard_case` (:mod:`sim.campaign.hardcases` describes
+each case, its success rule and its early verdict).
+
 A failing step raises :class:`WorldError` naming the seed and the step; ``mission.json``
 is removed when a draw starts and written only when every other file is, so a folder
 without it is never taken for a mission (:func:`load_mission`).
@@ -263,6 +273,8 @@ class MissionSpec:
         obstacles: the scenario's ``[[obstacle]]`` tables (kind, x, y, ...), as written.
         res_m, n_targets: the drawn cell size and number of targets.
         wind: the scenario's ``[wind]``; gps_zones: its ``[[gps_zone]]`` tables.
+        hard_case: what a hard case placed (:mod:`sim.campaign.hardcases`; ``{}`` for
+            ``random``, and then left out of the JSON).
     """
 
     mission_id: str
@@ -283,6 +295,7 @@ class MissionSpec:
     n_targets: int = 0
     wind: dict[str, float] = field(default_factory=dict)
     gps_zones: list[dict[str, float]] = field(default_factory=list)
+    hard_case: dict[str, Any] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
         """A JSON object; file paths relative to ``dir`` when they are inside it."""
@@ -293,7 +306,7 @@ class MissionSpec:
             except ValueError:
                 return str(p)
 
-        return {
+        out = {
             "version": SPEC_VERSION,
             "mission_id": self.mission_id,
             "seed": self.seed,
@@ -314,6 +327,9 @@ class MissionSpec:
             "wind": dict(self.wind),
             "gps_zones": [dict(z) for z in self.gps_zones],
         }
+        if self.hard_case:
+            out["hard_case"] = json.loads(json.dumps(self.hard_case))
+        return out
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> MissionSpec:
@@ -350,6 +366,7 @@ class MissionSpec:
                 n_targets=int(d.get("n_targets", 0)),
                 wind=dict(d.get("wind", {})),
                 gps_zones=[dict(z) for z in d.get("gps_zones", [])],
+                hard_case=dict(d.get("hard_case", {})),
             )
         except (KeyError, TypeError, AttributeError) as e:
             raise ValueError(f"not a mission spec: {type(e).__name__} {e}") from e
@@ -759,6 +776,12 @@ def draw_mission(
         raise WorldError(seed, "seed", "must be an integer >= 0")
     if not _SET_NAME.match(scenario_set):
         raise WorldError(seed, "scenario_set", f"{scenario_set!r} is not a folder-safe name")
+    from sim.campaign import hardcases
+
+    case = hardcases.SCENARIO_SETS.get(scenario_set)
+    if case is None:
+        known = ", ".join(hardcases.SCENARIO_SETS)
+        raise WorldError(seed, "scenario_set", f"{scenario_set!r} is not one of {known}")
     mission_id = mission_name(scenario_set, seed)
     d = Path(root) / mission_id
     with _step(seed, "folder", progress):
@@ -801,6 +824,9 @@ def draw_mission(
         truth = {
             i: "U" if draws[i] < e.p_block else "T" for i, e in enumerate(graph.stochastic_edges)
         }
+        drawn_truth = dict(truth)
+        if case.truth_override is not None:
+            truth = case.truth_override(graph, doc, truth)
         world_open = tuple(truth[i] == "T" for i in range(graph.k))
         optimum = float(privileged_cost(graph, world_open))
         opened = [i for i, s in truth.items() if s == "T"]
@@ -834,6 +860,16 @@ def draw_mission(
             _line(graph, e) for i, e in enumerate(graph.stochastic_edges) if truth[i] == "T"
         ]
         slope = channel_slope(cfg, world, open_lines)
+    hard_case: dict[str, Any] = {}
+    if case.generate is not None:
+        with _step(seed, scenario_set, progress):
+            placed = case.generate(
+                hardcases.Base(seed, rng, cfg, world, graph, doc, lines, yaw, clear_of, truth,
+                               drawn_truth, obstacles, zones, wind,
+                               sim_vehicle(cfg.vehicle).hull.clearance_radius_m)
+            )  # fmt: skip
+            obstacles, zones, wind = placed.obstacles, placed.gps_zones, placed.wind
+            hard_case = placed.hard_case
     with _step(seed, "write", progress):
         scenario = {
             "name": mission_id,
@@ -853,6 +889,8 @@ def draw_mission(
             f"policy expected cost {doc['expected_cost']:.1f} m, optimum {optimum:.1f} m.\n"
             "Truth: [edges] blocked (U) / open (T); obstacles are unmapped."
         )
+        if hard_case:
+            header += f"\nHard case {scenario_set} (sim.campaign.hardcases)."
         atomic_write_text(d / SCENARIO_FILE, to_toml(scenario, header))
         load_scenario(d / SCENARIO_FILE)  # what asv mission run will read
         spec = MissionSpec(
@@ -874,6 +912,7 @@ def draw_mission(
             n_targets=n_targets,
             wind=wind,
             gps_zones=zones,
+            hard_case=hard_case,
         )
         atomic_write_json(d / MISSION_FILE, spec.to_json())
     return spec

@@ -46,6 +46,7 @@ FIELDS = [
     "wall_s",
     "report_dir",
     "track_png",
+    "stopped",
     "v",
 ]
 
@@ -76,6 +77,7 @@ def raw(mission_id: str = "m1", **over: Any) -> dict[str, Any]:
         "wall_s": 201.0,
         "report_dir": f"missions/{mission_id}",
         "track_png": f"missions/{mission_id}/report.png",
+        "stopped": None,
         "v": 1,
     }
     d.update(over)
@@ -97,6 +99,13 @@ def test_the_record_has_exactly_the_fields_of_the_contract() -> None:
     d = raw()
     del d["v"]
     assert MissionRecord(**d).v == 1
+    # A line of an older writer, without "stopped" (and "v"), reads with stopped None.
+    del d["stopped"]
+    assert MissionRecord.from_dict(d).stopped is None
+    verdict = MissionRecord.from_dict({**d, "stopped": "verdict: passed the rock garden"})
+    assert verdict.stopped == "verdict: passed the rock garden"
+    with pytest.raises(RecordError, match="stopped"):
+        MissionRecord.from_dict({**d, "stopped": 3})
 
 
 def test_append_writes_one_json_line_per_record_and_reads_them_back(tmp_path: Path) -> None:
