@@ -38,7 +38,7 @@ SCENARIO_SETS = tuple(hardcases.SCENARIO_SETS)
 
 
 def _run(a: argparse.Namespace) -> int:
-    from sim.campaign.report import summarize, write_report
+    from sim.campaign.report import Refused, summarize, write_report
     from sim.campaign.results import ResultsLog
     from sim.campaign.runner import RunConfig, print_record, run_campaign
 
@@ -83,8 +83,12 @@ def _run(a: argparse.Namespace) -> int:
         executor=executor,
     )
     records = ResultsLog(a.out).records()
-    files = write_report(a.out, records)
     print(json.dumps(summarize(records)))
+    try:
+        files = write_report(a.out, records)
+    except Refused as e:  # the missions are recorded; `asv campaign report` writes it later
+        print(f"asv campaign run: report not written: {e}", file=sys.stderr)
+        return 2
     print(f"report: {files['md']}", file=sys.stderr)
     return 0
 

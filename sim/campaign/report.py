@@ -20,6 +20,13 @@ mission, the latest line of each id, bad lines skipped and named) and writes int
     each failure's track picture, copied from its record's ``track_png`` (pictures of
     missions that are no longer failures are removed).
 
+An optional ``DIR/explanations.toml`` explains failures (issue 25: every failure fixed or
+explained in the report): a table ``[explanations]`` of mission id -> text (Markdown),
+printed under that failure; ``summary.json`` counts ``failures`` and
+``failures_explained``, and report.md names the failures still unexplained. A file that is
+not TOML, or whose ``[explanations]`` holds anything but strings, is refused (exit 2)
+naming the file and the key.
+
 Figures (:func:`summarize`; over the *finished* records, errors counted apart):
 
 * ``missions``: finished records; ``errors``: records of status error.
@@ -58,6 +65,7 @@ from __future__ import annotations
 import argparse
 import re
 import sys
+import tomllib
 from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
@@ -227,9 +235,12 @@ def markdown(
     summary: dict[str, Any],
     failures: Sequence[tuple[MissionRecord, list[str], str | None, str | None]],
     skipped: Sequence[tuple[int, str]] = (),
+    explained: dict[str, str] | None = None,
 ) -> str:
     """report.md's text: ``failures`` as ``(record, reasons, track picture, mission
-    report)``, the two paths relative to the report folder (None: there is none)."""
+    report)``, the two paths relative to the report folder (None: there is none);
+    ``explained``: mission id -> explanation (:func:`load_explanations`)."""
+    explained = explained or {}
     s = summary
     p = s["paper"]
     lines = [
@@ -290,8 +301,16 @@ def markdown(
             + ", ".join(f"{why} ({n})" for why, n in s["intervention_reasons"].items()),
             "",
         ]
+    unexplained = [r.mission_id for r, *_ in failures if r.mission_id not in explained]
     lines += [f"## Failures ({len(failures)})", ""]
-    if not failures:
+    if failures:
+        lines += [
+            f"{len(failures) - len(unexplained)} explained (`{EXPLANATIONS_FILE}`); "
+            + (f"not yet: {', '.join(f'`{i}`' for i in unexplained)}" if unexplained else
+               "none unexplained") + ".",
+            "",
+        ]  # fmt: skip
+    else:
         lines.append("none")
     for r, reasons, png, mission_md in failures:
         links = [f"[track]({png})" if png else "no track picture"]
@@ -301,6 +320,8 @@ def markdown(
             f"- `{r.mission_id}` ({r.scenario_set}, seed {r.seed}): "
             f"{'; '.join(reasons)} — {' · '.join(links)}"
         )
+        if r.mission_id in explained:
+            lines.append(f"  - *Explained:* {explained[r.mission_id]}")
     lines += [
         "",
         "## Plots",
@@ -428,6 +449,28 @@ def plot_regret(records: Sequence[MissionRecord], path: Path) -> Path:
 # --------------------------------------------------------------------------- writing
 
 
+EXPLANATIONS_FILE = "explanations.toml"
+
+
+def load_explanations(dir: str | Path) -> dict[str, str]:
+    """``DIR/explanations.toml``'s ``[explanations]`` (mission id -> text); {} without the
+    file. Refused (module docstring) when it is malformed."""
+    path = Path(dir) / EXPLANATIONS_FILE
+    if not path.is_file():
+        return {}
+    try:
+        doc = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as e:
+        raise Refused(f"{path}: not a TOML file: {e}") from e
+    table = doc.get("explanations", {})
+    if not isinstance(table, dict):
+        raise Refused(f"{path}: [explanations] must be a table of mission id = text")
+    for k, v in table.items():
+        if not isinstance(v, str) or not v.strip():
+            raise Refused(f"{path}: explanations.{k} must be a non-empty string")
+    return {str(k): v.strip() for k, v in table.items()}
+
+
 def write_report(
     dir: str | Path,
     records: Sequence[MissionRecord],
@@ -441,9 +484,12 @@ def write_report(
     root = Path(dir)
     out_dir = root / REPORT_DIR
     tracks = out_dir / TRACKS_DIR
+    explained = load_explanations(root)
     summary = summarize(records)
     summary["results_lines_skipped"] = [[i, why] for i, why in skipped]
     fails = [(r, why) for r in records if (why := failure_reasons(r))]
+    summary["failures"] = len(fails)
+    summary["failures_explained"] = sum(r.mission_id in explained for r, _ in fails)
     names = _track_names([r.mission_id for r, _ in fails])
     written: dict[str, Path] = {}
     failures: list[tuple[MissionRecord, list[str], str | None, str | None]] = []
@@ -466,7 +512,9 @@ def write_report(
     written["success"] = plot_success(summary, out_dir / SUCCESS_PNG)
     written["interventions"] = plot_interventions(summary, out_dir / INTERVENTIONS_PNG)
     written["regret"] = plot_regret(records, out_dir / REGRET_PNG)
-    written["md"] = atomic_write_text(out_dir / REPORT_MD, markdown(summary, failures, skipped))
+    written["md"] = atomic_write_text(
+        out_dir / REPORT_MD, markdown(summary, failures, skipped, explained)
+    )
     return written
 
 

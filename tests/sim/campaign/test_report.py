@@ -246,3 +246,31 @@ def test_the_cli_refuses_a_missing_folder_or_results(tmp_path: Path, capsys: Any
     (tmp_path / RESULTS_FILE).write_text('{"mission_id": "cut')
     _refused(main([str(tmp_path)]), capsys, "no mission record")
     assert not (tmp_path / "report").exists()
+
+
+def test_explanations_are_printed_under_their_failures_and_counted(campaign: Path) -> None:
+    (campaign / "explanations.toml").write_text(
+        '[explanations]\nB = "the strait is 5 m wide"\nA = "not a failure: not listed"\n'
+    )
+    out = write_report(campaign, records())
+    summary = json.loads(out["summary"].read_text())
+    assert summary["failures"] == len(FAILURES) and summary["failures_explained"] == 1
+    failures = out["md"].read_text().split("## Failures")[1].split("## Plots")[0]
+    b = failures.split("- `B`")[1].split("\n- `")[0]
+    assert "*Explained:* the strait is 5 m wide" in b
+    assert "not a failure" not in failures
+    rest = sorted(set(FAILURES) - {"B"})
+    assert "not yet: " + ", ".join(f"`{m}`" for m in rest) in failures
+
+
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [("[explanations\n", "not a TOML file"), ("explanations = 3\n", "must be a table"),
+     ("[explanations]\nB = 3\n", "explanations.B must be a non-empty string")],
+)  # fmt: skip
+def test_a_malformed_explanations_file_is_refused(
+    campaign: Path, capsys: Any, text: str, needle: str
+) -> None:
+    (campaign / "explanations.toml").write_text(text)
+    _refused(main([str(campaign)]), capsys, needle)
+    assert not (campaign / "report" / "report.md").exists()
