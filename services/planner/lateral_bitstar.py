@@ -116,6 +116,12 @@ class PlannerParams:
     window_width_stochastic_m: float = 60.0
     """Width while attempting a stochastic or pinch edge (``edge_id`` ≥ 0; the paper's
     rock-garden failure was a wider opening more than 30 m off the path)."""
+    window_width_max_m: float = 100.0
+    """When no free way crosses the window (its connectivity check: the boat boxed in, or
+    walled off from the window's far end) the width is doubled, up to this, before the
+    plan fails: a way round 30-40 m to the side of a blocked path (the paper's rock
+    garden) is found wherever the path runs. A way inside the first window is planned
+    exactly as without it; a window already this wide (or wider) is not widened."""
     behind_m: float = 2.0
     """The window starts this far (m) behind the boat's projection."""
     rewire_factor: float = 1.1
@@ -139,6 +145,8 @@ class PlannerParams:
             raise ValueError("lateral_weight must be >= 0")
         if self.initial_samples < 1 or self.batch_samples < 1:
             raise ValueError("initial_samples and batch_samples must be >= 1")
+        if self.window_width_max_m < self.window_width_m:
+            raise ValueError("window_width_max_m must be >= window_width_m")
         if min(self.window_length_m, self.window_width_m, self.window_width_stochastic_m) <= 0:
             raise ValueError("window sizes must be > 0")
         if self.lattice_m <= 0 or self.output_step_m <= 0:
@@ -415,13 +423,21 @@ class LateralPlanner:
         self.params, self.collision, self.clearance = params, collision, float(clearance_m)
 
     def window(
-        self, frame: CurvilinearFrame, boat_xy: np.ndarray, stochastic: bool, p_hint: float | None
+        self,
+        frame: CurvilinearFrame,
+        boat_xy: np.ndarray,
+        stochastic: bool,
+        p_hint: float | None,
+        width_m: float | None = None,
     ) -> Window:
-        """The sampling window for the boat at ``boat_xy`` (root not yet checked)."""
+        """The sampling window for the boat at ``boat_xy`` (root not yet checked);
+        ``width_m`` overrides the width (m) the edge kind gives."""
         P = self.params
         pb, qb = frame.from_enu(np.asarray(boat_xy, float), p_hint)
         pb, qb = float(pb), float(qb)
-        half = 0.5 * (P.window_width_stochastic_m if stochastic else P.window_width_m)
+        if width_m is None:
+            width_m = P.window_width_stochastic_m if stochastic else P.window_width_m
+        half = 0.5 * width_m
         p_end = min(pb + P.window_length_m, frame.length)
         p_end = max(p_end, pb)
         return Window(
@@ -541,7 +557,8 @@ class LateralPlanner:
             if isinstance(global_path, CurvilinearFrame)
             else CurvilinearFrame(global_path)
         )
-        w = self.window(frame, boat_xy, edge_id >= 0, p_hint)
+        stochastic = edge_id >= 0
+        w = self.window(frame, boat_xy, stochastic, p_hint)
 
         def ms() -> float:
             return (time.perf_counter() - t0) * 1e3
@@ -561,12 +578,20 @@ class LateralPlanner:
         if not fld.free(np.asarray(boat_xy, float)[None])[0]:
             return done(Plan(False, np.zeros((0, 2)), math.inf, reason="boat in an obstacle"))
         min_end = w.p_end - max(self.params.window_length_m / 4, 2)
-        for knight in (False, True):  # the knight moves only when the 8 neighbours fail
-            labels, ps, qs, lb = self.connectivity(frame, fld, w, knight)
-            reach = labels == lb
-            end_i = np.nonzero(reach.any(axis=1))[0] if lb else np.zeros(0, dtype=int)
-            if end_i.size and ps[end_i.max()] >= min_end:
+        width = w.q_max - w.q_min
+        while True:
+            for knight in (False, True):  # the knight moves only when the 8 neighbours fail
+                labels, ps, qs, lb = self.connectivity(frame, fld, w, knight)
+                reach = labels == lb
+                end_i = np.nonzero(reach.any(axis=1))[0] if lb else np.zeros(0, dtype=int)
+                if end_i.size and ps[end_i.max()] >= min_end:
+                    break
+            walled = lb == 0 or end_i.size == 0 or ps[end_i.max()] < min_end
+            if not walled or width >= self.params.window_width_max_m - 1e-9:
                 break
+            width = min(2.0 * width, self.params.window_width_max_m)  # look wider
+            w = self.window(frame, boat_xy, stochastic, p_hint, width)
+            fld = self.search_field(grid, frame, w, boat_xy)
         if lb == 0:
             return done(Plan(False, np.zeros((0, 2)), math.inf, reason="boat boxed in"))
         if end_i.size == 0 or ps[end_i.max()] < min_end:

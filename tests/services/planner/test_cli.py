@@ -75,9 +75,12 @@ def test_free_grid_gives_the_global_path(tmp_path: Path, capsys: pytest.CaptureF
 
 
 def test_wall_across_is_infeasible(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    prob = _free()
-    prob[:, 60:62] = 255  # x = 30..31 m, the whole grid's height (wider than the window)
-    obj = _run_json(capsys, ["--grid", str(_grid(tmp_path, prob)), "--path", str(_path(tmp_path))])
+    # x = 30..31 m over the whole grid's height, y -40..100 m: wider than the widest window
+    # (100 m about the path at y = 30 m)
+    prob = np.zeros((280, 120), np.uint8)
+    prob[:, 60:62] = 255
+    grid = save_grid_npz(tmp_path / "grid.npz", Grid(0.0, -40.0, 0.5, prob))
+    obj = _run_json(capsys, ["--grid", str(grid), "--path", str(_path(tmp_path))])
     assert obj["feasible"] is False
     assert obj["cost"] is None and obj["points"] == []
     assert obj["reason"]

@@ -113,7 +113,8 @@ def test_rock_garden_narrow_gap_open_is_taken_by_default() -> None:
 
 def test_rock_garden_narrow_gap_closed_wide_gap_found_only_when_stochastic() -> None:
     g = rock_garden(narrow_open=False).grid()
-    default = planner().plan(g, straight(), np.array([0.0, 0.0]), first_solution_s=FIRST_S)
+    fixed = planner(window_width_max_m=30.0)  # no widening: the default window only
+    default = fixed.plan(g, straight(), np.array([0.0, 0.0]), first_solution_s=FIRST_S)
     assert not default.feasible
     # proven at once from the window's free cells, not by running out of search time
     assert "no free way" in default.reason and default.planning_ms < 1000
@@ -125,9 +126,37 @@ def test_rock_garden_narrow_gap_closed_wide_gap_found_only_when_stochastic() -> 
 
 
 def test_wall_across_the_window_is_infeasible() -> None:
-    g = GridBuilder().box(20.0, -40, 21.0, 40).grid()
+    # the wall spans the grid and the widest window (100 m) stays inside it
+    g = GridBuilder(size_m=120.0, origin=(-20.0, -60.0)).box(20.0, -60, 21.0, 60).grid()
     plan = planner().plan(g, straight(), np.array([0.0, 0.0]), first_solution_s=FIRST_S)
     assert not plan.feasible and plan.points.shape == (0, 2) and math.isinf(plan.cost)
+    assert "no free way" in plan.reason
+
+
+def test_a_walled_window_is_widened_until_the_way_round_is_in_it() -> None:
+    """Campaign rock-garden-01006: a line of rocks across a deterministic edge, its narrow
+    opening too tight for the clearance, the wide one 33 m to the side - outside the 30 m
+    window, so the boat was walled in, held station and drifted onto a rock."""
+    g = (
+        GridBuilder(size_m=120.0, origin=(-20.0, -60.0))
+        .box(24.0, -60, 26.0, 60)
+        .box(23.5, 31.0, 26.5, 36.0, value=40)  # 5 m wide, 31-36 m to the left
+        .grid()
+    )
+    boat = np.array([0.0, 0.0])
+    fixed = planner(window_width_max_m=30.0).plan(g, straight(), boat, first_solution_s=FIRST_S)
+    assert not fixed.feasible and "no free way" in fixed.reason
+    plan = planner().plan(g, straight(), boat, first_solution_s=FIRST_S)
+    assert plan.feasible
+    assert_clear(g, plan.points)
+    at_wall = plan.points[np.abs(plan.points[:, 0] - 25) < 1.0]
+    assert len(at_wall) and ((at_wall[:, 1] > 31.0) & (at_wall[:, 1] < 36.0)).all()
+    assert plan.window is not None and plan.window.q_max >= 36.0  # widened: 30 -> 60 -> 100 m
+
+
+def test_window_width_max_below_the_windows_is_refused() -> None:
+    with pytest.raises(ValueError, match="window_width_max_m"):
+        PlannerParams(window_width_max_m=20.0)
 
 
 def test_unknown_cells_are_passable_but_dearer() -> None:
