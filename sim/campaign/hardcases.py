@@ -144,7 +144,11 @@ far side after it (from 3 m off)."""
 PASS_M = 15.0
 """The verdict "passed": the boat this far beyond the line (along the path's direction)."""
 BAND_M = 20.0
-"""... within the line's lateral extent widened by this much."""
+"""... seen before it within the line's lateral extent widened by this much."""
+PAST_BAND_M = 80.0
+"""... and beyond it within the extent widened by this much: a boat that went round an end
+(60 m out in open water) heads on to the leg's end, away from the line (campaign
+rock-garden-01006 was 95 m to the side when 15 m beyond it)."""
 
 GARDEN_END_M = 60.0
 """A garden ends at the shore or this far from the path (either side)."""
@@ -1031,8 +1035,9 @@ class CollisionStop:
 class PastLine:
     """The verdict "passed" of a line across the path (garden, log): the boat seen on the
     near side (``<= -2 m`` along ``tangent`` from ``crossing``) while the executor drives
-    the line's leg (policy node ``node``; None: any), then ``pass_m`` beyond it, both within
-    the line's ``lateral`` extent widened by :data:`BAND_M`; or a collision."""
+    the line's leg (policy node ``node``; None: any), within the line's ``lateral`` extent
+    widened by :data:`BAND_M`, then ``pass_m`` beyond it within the extent widened by
+    :data:`PAST_BAND_M`; or a collision."""
 
     what: str
     crossing: tuple[float, float]
@@ -1051,7 +1056,8 @@ class PastLine:
         dx, dy = t.x - self.crossing[0], t.y - self.crossing[1]
         tx, ty = self.tangent
         along, lat = dx * tx + dy * ty, -dx * ty + dy * tx
-        if not self.lateral[0] - BAND_M <= lat <= self.lateral[1] + BAND_M:
+        band = BAND_M if along < self.pass_m else PAST_BAND_M
+        if not self.lateral[0] - band <= lat <= self.lateral[1] + band:
             return None
         if along <= -2.0:
             self.near = (

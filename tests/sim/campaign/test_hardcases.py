@@ -443,11 +443,20 @@ def test_past_the_line_after_being_seen_before_it() -> None:
     assert rule(w) is None and rule.near
     w.at(2.0, 0.0, 10.0)  # through, not yet 15 m beyond
     assert rule(w) is None
-    w.at(3.0, 61.0, 30.0)  # beyond but far to the side of the line's extent: not it
+    w.at(3.0, 121.0, 30.0)  # beyond but 81 m to the side of the line's extent: not it
     assert rule(w) is None
     w.at(4.0, 30.0, 16.0)  # through the wide opening, 16 m beyond
     why = rule(w)
     assert why is not None and why.startswith(hc.PASSED) and "rock garden" in why
+    # Round the line's end and on towards the leg's end (rock-garden-01006): 55 m to the
+    # side of the extent when 15 m beyond it.
+    rounded, w4 = hc.PastLine("rock garden", (0.0, 0.0), (0.0, 1.0), (-40.0, 10.0)), FakeWatch()
+    w4.at(0.0, 0.0, -30.0)
+    assert rounded(w4) is None and rounded.near
+    w4.at(1.0, 65.0, -5.0)  # 25 m off the end, not yet beyond: seen before it is enough
+    assert rounded(w4) is None
+    w4.at(2.0, 95.0, 16.0)
+    assert (rounded(w4) or "").startswith(hc.PASSED)
     # Armed only on the line's leg (policy node 3): before it, another leg went by.
     leg3, w3 = hc.PastLine("log", (0.0, 0.0), (0.0, 1.0), (-5.0, 5.0), node="3"), FakeWatch()
     w3.at(0.0, 0.0, -20.0, node="1")
