@@ -982,8 +982,12 @@ def _decided(rec: Mapping[str, Any], eid: Any) -> str | None:
 
 def passed_success(spec: Any, rec: Mapping[str, Any]) -> bool:
     """``rock-garden``, ``log``: past the obstacle (the verdict "passed", or the mission
-    completed), no collision, no intervention."""
-    passed = str(rec.get("stopped") or "").startswith(PASSED) or bool(rec["completed"])
+    completed with every reachable target sampled), no collision, no intervention. A
+    mission that came home having given up targets did not get past (campaign
+    rock-garden-01007: the executor found the garden's edge blocked twice, replanned and
+    went home with 1 of 3)."""
+    whole = bool(rec["completed"]) and rec["targets_sampled"] >= spec.targets_reachable
+    passed = str(rec.get("stopped") or "").startswith(PASSED) or whole
     return passed and _clean(rec)
 
 

@@ -27,6 +27,10 @@ printed under that failure; ``summary.json`` counts ``failures`` and
 not TOML, or whose ``[explanations]`` holds anything but strings, is refused (exit 2)
 naming the file and the key.
 
+Each finished record's ``success`` is judged again by its scenario set's current rule
+(:func:`rescore`) where its mission's ``mission.json`` is kept, so a rule fixed after the
+missions ran applies to them.
+
 Figures (:func:`summarize`; over the *finished* records, errors counted apart):
 
 * ``missions``: finished records; ``errors``: records of status error.
@@ -68,6 +72,7 @@ import sys
 import tomllib
 from collections import Counter
 from collections.abc import Sequence
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -75,6 +80,7 @@ import numpy as np
 
 from common.cli import parse_or_usage
 from common.fileio import atomic_target, atomic_write_bytes, atomic_write_json, atomic_write_text
+from sim.campaign import hardcases
 from sim.campaign.hardcases import ROCK_GARDEN, VERDICT
 from sim.campaign.results import RESULTS_FILE, MissionRecord, ResultsLog
 
@@ -471,6 +477,23 @@ def load_explanations(dir: str | Path) -> dict[str, str]:
     return {str(k): v.strip() for k, v in table.items()}
 
 
+def rescore(dir: str | Path, records: Sequence[MissionRecord]) -> list[MissionRecord]:
+    """``records`` with ``success`` judged again by the scenario set's current rule
+    (:func:`sim.campaign.hardcases.success`) wherever the mission's spec
+    (``DIR/missions/<id>/mission.json``) is still there: a rule fixed after missions ran
+    applies to them (the runs themselves are not repeated); others as recorded."""
+    from sim.campaign.world import load_mission
+
+    out = []
+    for r in records:
+        finished = r.status == "finished"
+        spec = load_mission(Path(dir) / "missions" / r.mission_id) if finished else None
+        if spec is not None:
+            r = replace(r, success=bool(hardcases.success(spec, asdict(r))))
+        out.append(r)
+    return out
+
+
 def write_report(
     dir: str | Path,
     records: Sequence[MissionRecord],
@@ -485,6 +508,7 @@ def write_report(
     out_dir = root / REPORT_DIR
     tracks = out_dir / TRACKS_DIR
     explained = load_explanations(root)
+    records = rescore(root, records)
     summary = summarize(records)
     summary["results_lines_skipped"] = [[i, why] for i, why in skipped]
     fails = [(r, why) for r in records if (why := failure_reasons(r))]

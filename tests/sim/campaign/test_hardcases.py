@@ -380,9 +380,13 @@ def test_the_success_rules() -> None:
         spec = _spec(name)
         assert hc.success(spec, _rec(completed=False, targets_sampled=0, stopped=passed))
         assert hc.success(spec, _rec())  # completed the whole mission: it got past
-        for bad in ({"collisions": 1}, {"interventions": 1, "stopped": "stalled 180 s"},
-                    {"completed": False, "stopped": "verdict: collision (1) at (3, 4)"},
-                    {"completed": False, "stopped": None}):  # fmt: skip
+        for bad in (
+            {"collisions": 1},
+            {"interventions": 1, "stopped": "stalled 180 s"},
+            {"completed": False, "stopped": "verdict: collision (1) at (3, 4)"},
+            {"completed": False, "stopped": None},
+            {"targets_sampled": 1},
+        ):  # home, a target given up: not past (01007)
             assert not hc.success(spec, _rec(**bad)), (name, bad)
     weeds = _spec("weeds", edge_id=0)
     assert hc.success(weeds, _rec(completed=False, stopped="verdict: passed the weeds"))

@@ -274,3 +274,28 @@ def test_a_malformed_explanations_file_is_refused(
     (campaign / "explanations.toml").write_text(text)
     _refused(main([str(campaign)]), capsys, needle)
     assert not (campaign / "report" / "report.md").exists()
+
+
+def test_the_report_judges_success_by_the_current_rule_where_the_spec_is_kept(
+    tmp_path: Path,
+) -> None:
+    """Campaign rock-garden-01007 was recorded a success by the first rule (home, but with
+    1 of 3 targets: the garden's edge given up); the report applies the fixed rule."""
+    gave_up = raw("rock-garden-01007", "rock-garden", targets_sampled=1, targets_reachable=3,
+                  success=True)  # fmt: skip
+    kept = raw("rock-garden-01008", "rock-garden", success=True)  # no spec kept: as recorded
+    (tmp_path / RESULTS_FILE).write_text(json.dumps(gave_up) + "\n" + json.dumps(kept) + "\n")
+    d = tmp_path / "missions" / "rock-garden-01007"
+    d.mkdir(parents=True)
+    for f in ("lake.graph.json", "mission.policy.json", "scenario.toml", "water.tif"):
+        (d / f).write_text("x")
+    spec = {"version": 1, "mission_id": "rock-garden-01007", "seed": 1007,
+            "scenario_set": "rock-garden", "dir": str(d), "graph": "lake.graph.json",
+            "policy": "mission.policy.json", "scenario": "scenario.toml", "raster": "water.tif",
+            "expected_cost_m": 473.0, "optimum_m": 542.0, "truth": {}, "targets_reachable": 3,
+            "lake_extent_m": 334.2, "obstacles": []}  # fmt: skip
+    (d / "mission.json").write_text(json.dumps(spec))
+    out = write_report(tmp_path, [MissionRecord(**gave_up), MissionRecord(**kept)])
+    summary = json.loads(out["summary"].read_text())
+    assert summary["rock_garden_success"] == pytest.approx(0.5)
+    assert "- `rock-garden-01007`" in out["md"].read_text()  # listed as a failure now
