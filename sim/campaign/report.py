@@ -583,7 +583,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if skipped:
         print(f"{PROG}: skipped {len(skipped)} bad line(s) of {RESULTS_FILE}", file=sys.stderr)
     n_tracks = sum(k.startswith("track:") for k in written)
-    n_fail = report_failures(records)
+    n_fail = report_failures(rescore(args.dir, records))
     print(
         f"{written['md']}: {sum(r.status == 'finished' for r in records)} finished, "
         f"{sum(r.status == 'error' for r in records)} error(s), {n_fail} failure(s); "
