@@ -366,7 +366,7 @@ class Base:
         return self._walk
 
     def fail(self, case: str, why: str) -> Exception:
-        from sim.campaign.world import WorldError
+        from sim.campaign.passage import WorldError
 
         return WorldError(self.seed, case, why)
 
@@ -502,7 +502,7 @@ def _rock_dist(rocks: Sequence[dict[str, Any]]) -> tuple[Callable, tuple[float, 
 
 
 def _space(base: Base) -> Any:
-    from sim.campaign.world import _Space
+    from sim.campaign.passage import _Space
 
     assert base.graph.xy is not None
     half = 0.5 * base.cfg.min_gap_radii * base.radius

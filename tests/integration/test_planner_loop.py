@@ -64,7 +64,7 @@ END_WITHIN_M = 3.0
 
 # No way through.
 WALL_SCALE = 2.0
-GRID_M, GRID_RES = 80.0, 0.5
+GRID_RES = 0.5
 WALL_AHEAD_M, WALL_THICK_M = 10.0, 2.0
 # Near zero: the controller's station keeping (it holds where it lost its path) ends in a
 # limit cycle of |thrust| 0.045-0.052 (period ~20 clock s, +-2 cm, +-0.02 m/s) in calm
@@ -368,19 +368,21 @@ def test_avoids_a_sonar_only_rock_and_a_camera_only_log_and_rejoins_the_path() -
 
 
 class WallGrid:
-    """An 80 m x 80 m grid at 0.5 m centred on the boat (origin on the 0.5 m lattice), all
-    free; with ``wall_y`` set, every cell whose centre is in [wall_y, wall_y + 2 m) is
-    occupied, across the whole width."""
+    """A ``size_m`` square grid at 0.5 m centred on the boat (origin on the 0.5 m lattice),
+    all free; with ``wall_y`` set, every cell whose centre is in [wall_y, wall_y + 2 m) is
+    occupied, across the whole width. 120 m by default: wider than the planner's widest
+    window (100 m), so no way round the wall's ends through unknown cells."""
 
-    def __init__(self, rig: Rig) -> None:
+    def __init__(self, rig: Rig, size_m: float = 120.0) -> None:
         self.rig = rig
         self.wall_y: float | None = None
-        self.n = int(round(GRID_M / GRID_RES))
+        self.size_m = size_m
+        self.n = int(round(size_m / GRID_RES))
 
     def __call__(self) -> OccupancyGrid:
         t = self.rig.last()
-        ox = math.floor((t.x - GRID_M / 2) / GRID_RES) * GRID_RES
-        oy = math.floor((t.y - GRID_M / 2) / GRID_RES) * GRID_RES
+        ox = math.floor((t.x - self.size_m / 2) / GRID_RES) * GRID_RES
+        oy = math.floor((t.y - self.size_m / 2) / GRID_RES) * GRID_RES
         prob = np.zeros((self.n, self.n), np.uint8)
         if self.wall_y is not None:
             yc = oy + (np.arange(self.n) + 0.5) * GRID_RES

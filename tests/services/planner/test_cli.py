@@ -107,10 +107,11 @@ def test_obstacle_on_the_path_is_avoided_and_drawn(
 
 
 def test_human_line_and_infeasible_png(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    prob = _free()
+    prob = np.zeros((280, 120), np.uint8)  # y -40..100 m: the wall spans the widest window
     prob[:, 60:62] = 255
+    grid = save_grid_npz(tmp_path / "grid.npz", Grid(0.0, -40.0, 0.5, prob))
     png = tmp_path / "plan.png"
-    argv = ["plan", "--grid", str(_grid(tmp_path, prob)), "--path", str(_path(tmp_path))]
+    argv = ["plan", "--grid", str(grid), "--path", str(_path(tmp_path))]
     assert main([*argv, "-o", str(png)]) == 0
     out = capsys.readouterr().out.strip()
     assert "\n" not in out and out.startswith("infeasible:") and str(png) in out

@@ -101,7 +101,8 @@ def test_rock_first_solution_published_and_clear_of_the_rock(rig: Rig) -> None:
 
 
 def test_infeasible_only_after_one_second_of_clock_then_every_step(rig: Rig) -> None:
-    g = GridBuilder().box(20.0, -40, 21.0, 40).grid()
+    # a wall spanning the planner's widest window (100 m)
+    g = GridBuilder(size_m=120.0, origin=(-20.0, -60.0)).box(20.0, -60, 21.0, 60).grid()
     rig.inputs(100.0, g)
     assert rig.step(100.0) == []  # no path yet, nothing published for 1 s
     assert rig.step(100.5) == []
