@@ -12,7 +12,7 @@ loss / retry state machine in :mod:`common.device_link` — and the devices' I/O
 The Ping360 (a stock ``brping.Ping360`` on ``ping360_url``) is driven ping by ping: the
 head steps back and forth over a sector ahead (``sector_deg`` 120 at ``step_deg`` 1.8 = 2
 gradians, :mod:`services.sonar.angles`), ``n_samples`` (1200) samples over ``range_m``
-(20 m) at ``gain_setting`` (1, normal). Each ping, as soon as it arrives:
+(20 m) at ``gain_setting`` (2, high). Each ping, as soon as it arrives:
 
 * ``sonar/scan`` (:class:`SonarScan`): the boat-frame angle (rad, CCW, 0 = bow), the range
   the samples cover and the raw intensities, stamped with the time the ping was commanded;
@@ -97,8 +97,13 @@ class SonarConfig(ServiceConfig):
     """Head step between pings (deg; a multiple of 0.9 = one gradian)."""
     range_m: float = 20.0
     n_samples: int = 1200
-    gain_setting: int = 1
-    """Ping360 analog gain: 0 low, 1 normal, 2 high."""
+    gain_setting: int = 2
+    """Ping360 analog gain: 0 low, 1 normal, 2 high. High by default: a rock under the
+    surface, which only the sonar sees, is found in >= 80 % of pings out to 14 m (median
+    over rock sizes, tops and depths) at high gain, 10 m at normal, 7 m at low, with no
+    false detection in open water at any gain (``python bench/sonar_range.py``, the
+    simulator's echo model); at normal gain the autonomy campaign's boat met submerged
+    rocks mapped too late to steer round (rock-garden-01014/-01015/-01016)."""
     transmit_frequency_khz: int = 740
     speed_of_sound: float = 1500.0
     """m/s (fresh water ~1480-1500)."""

@@ -150,7 +150,10 @@ def test_sonar_spikes_produce_no_detection(
     world: World, memory_bus: Bus, scaled_clock: None
 ) -> None:
     spikes = FaultSpec(kind="sonar_spikes", at_s=1.0, duration_s=600.0)
-    rig = SimRig(variant(world, rocks=[], faults=(spikes,)), memory_bus)
+    # Normal gain: at high gain (the default) the open water's reverberation behind a
+    # spike is above the shadow threshold, so even the moving average alone sees nothing
+    # and the test would show no difference.
+    rig = SimRig(variant(world, rocks=[], faults=(spikes,)), memory_bus, gain_setting=1)
     try:
         rig.advance_to(1.5)
         assert rig.sim.ping360 is not None and rig.sim.ping360.noise_spikes
