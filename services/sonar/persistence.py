@@ -23,7 +23,18 @@ scans, each consistent with the one before:
 
 A bearing that had no detection, or whose previous detection is older than
 ``max_gap_s`` (10 s, e.g. across a device outage), starts again at a streak of 1. Bearings
-are independent (keyed by the integer head angle in gradians).
+are keyed by the integer head angle in gradians.
+
+**Neighbouring bearings** (when the pose is known): a rock a few head steps wide seen from
+a boat that moves and turns between sweeps is met at other head angles on the next scan,
+so the same-angle rule alone confirmed few of them (in the campaign's recording of
+rock-garden-01016 one in four detections of the rocks the boat hit, most of the others
+with no earlier detection at their angle but one at a neighbouring one). A detection
+therefore also continues the streak of an earlier detection at another head angle whose
+point (in the local frame) is, seen from the transducer now, within ``neighbour_deg``
+(5.4 deg: three 1.8 deg steps) of this ping's bearing, consistent in range and echo shape
+as above, and at least ``min_revisit_s`` (0.5 s) older, so that neighbouring pings of one
+sweep (38 ms apart) never confirm each other. The longest such streak counts.
 """
 
 from __future__ import annotations
@@ -54,6 +65,12 @@ class PersistenceConfig:
     """Half-length (m) of the intensity vector around each detection."""
     max_gap_s: float = 10.0
     """A previous detection older than this (s) does not count."""
+    neighbour_deg: float = 5.4
+    """With poses: an earlier detection at another head angle within this angle (deg) of
+    the ping's bearing, seen from the transducer now, can continue the streak (0 = the
+    same head angle only)."""
+    min_revisit_s: float = 0.5
+    """An earlier detection at another head angle must be at least this old (s)."""
 
     def __post_init__(self) -> None:
         if self.n_scans < 1:
@@ -61,6 +78,8 @@ class PersistenceConfig:
         if not -1.0 <= self.min_cosine < 1.0:
             raise ValueError(f"persistence.min_cosine must be in [-1, 1), got {self.min_cosine}")
         require_positive(self, ("range_tolerance_m", "window_m", "max_gap_s"), "persistence.")
+        if self.neighbour_deg < 0 or self.min_revisit_s < 0:
+            raise ValueError("persistence.neighbour_deg and min_revisit_s must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -152,20 +171,48 @@ class PersistenceFilter:
         offsets = (idx - det.index) * dr
         point = self._local(pose, bearing, det.range_m) if pose is not None else None
 
-        prev = self._tracks.get(key)
         streak, cos, err = 1, None, None
+        prev = self._tracks.get(key)
         if prev is not None and 0.0 <= stamp - prev.stamp <= cfg.max_gap_s:
-            if prev.point is not None and pose is not None:
-                expected = self._range_from(pose, prev.point)
-            else:
-                expected = prev.range_m
-            err = det.range_m - expected
-            if np.array_equal(prev.offsets, offsets):
-                other = prev.profile
-            else:
-                other = np.interp(offsets, prev.offsets, prev.profile, left=0.0, right=0.0)
-            cos = cosine(prof, other)
-            if abs(err) <= cfg.range_tolerance_m and cos > cfg.min_cosine:
-                streak = prev.streak + 1
+            streak, cos, err = self._continue(prev, det.range_m, offsets, prof, pose)
+        if pose is not None and cfg.neighbour_deg > 0:
+            tx, ty = body_to_enu(self.mount, *pose)[0]
+            gate, ahead = math.radians(cfg.neighbour_deg), pose[2] + bearing
+            for other_key, t in self._tracks.items():
+                if other_key == key or t.point is None or t.streak < streak:
+                    continue
+                if not cfg.min_revisit_s <= stamp - t.stamp <= cfg.max_gap_s:
+                    continue
+                dx, dy = t.point[0] - tx, t.point[1] - ty
+                off = (math.atan2(dy, dx) - ahead + math.pi) % (2.0 * math.pi) - math.pi
+                if abs(off) > gate or abs(math.hypot(dx, dy) - det.range_m) > cfg.range_tolerance_m:
+                    continue  # cheap gates first: outside the angle, inconsistent range
+                s2, c2, e2 = self._continue(t, det.range_m, offsets, prof, pose)
+                if s2 > streak:
+                    streak, cos, err = s2, c2, e2
         self._tracks[key] = _Track(streak, det.range_m, stamp, offsets, prof, point)
         return Verdict(streak >= cfg.n_scans, streak, cos, err)
+
+    def _continue(
+        self,
+        prev: _Track,
+        range_m: float,
+        offsets: np.ndarray,
+        prof: np.ndarray,
+        pose: Pose | None,
+    ) -> tuple[int, float, float]:
+        """(streak, cosine, range error) of a detection at ``range_m`` (m) with intensity
+        vector ``prof`` at ``offsets`` following ``prev``: ``prev.streak + 1`` when
+        consistent in range and echo shape, else 1."""
+        if prev.point is not None and pose is not None:
+            expected = self._range_from(pose, prev.point)
+        else:
+            expected = prev.range_m
+        err = range_m - expected
+        if np.array_equal(prev.offsets, offsets):
+            other = prev.profile
+        else:
+            other = np.interp(offsets, prev.offsets, prev.profile, left=0.0, right=0.0)
+        cos = cosine(prof, other)
+        ok = abs(err) <= self.cfg.range_tolerance_m and cos > self.cfg.min_cosine
+        return (prev.streak + 1 if ok else 1), cos, err

@@ -156,3 +156,40 @@ def test_dead_reckoning() -> None:
     d.update(0.5, yaw=0.0, v=5.0)  # out of order: ignored
     d.update(5.0, yaw=0.0, v=1.0)  # after a gap of 4 s: not integrated
     assert d.pose_at(5.0) == pytest.approx((1.0, 0.0, 0.0))
+
+
+def test_a_neighbouring_head_angle_continues_the_streak() -> None:
+    """The boat turns 3.6 deg (two head steps) between two scans of a rock 8 m away: the
+    rock is met at head angle 24 after 22 (rock-garden-01016's rocks, met at other angles
+    on each sweep, were mostly never confirmed by the same-angle rule)."""
+    b22, b24 = float(grad_to_boat_rad(22)), float(grad_to_boat_rad(24))
+    pose0, pose1 = (3.0, -2.0, 0.4), (3.0, -2.0, 0.4 + b22 - b24)
+    same_only = PersistenceFilter(PersistenceConfig(neighbour_deg=0.0), mount=MOUNT)
+    f = PersistenceFilter(mount=MOUNT)
+    for flt in (same_only, f):
+        assert not feed(flt, rock(8.0, seed=1), key=22, t=0.0, pose=pose0).confirmed
+    assert not feed(same_only, rock(8.0, seed=2), key=24, t=2.0, pose=pose1).confirmed
+    v = feed(f, rock(8.0, seed=2), key=24, t=2.0, pose=pose1)
+    assert v.confirmed and v.streak == 2 and abs(v.range_error_m) < 0.1
+    # Without poses the angles stay independent (the points are unknown).
+    g = PersistenceFilter(mount=MOUNT)
+    feed(g, rock(8.0, seed=1), key=22, t=0.0)
+    assert not feed(g, rock(8.0, seed=2), key=24, t=2.0).confirmed
+
+
+def test_neighbours_of_one_sweep_and_far_angles_do_not_confirm() -> None:
+    pose = (0.0, 0.0, 0.0)
+    f = PersistenceFilter(mount=MOUNT)
+    feed(f, rock(8.0, seed=1), key=22, t=0.0, pose=pose)
+    # The next ping of the same sweep, 38 ms later, one step on: not a second scan.
+    assert not feed(f, rock(8.0, seed=2), key=24, t=0.038, pose=pose).confirmed
+    # 10 steps (18 deg) away on the next sweep: another object at the same range.
+    h = PersistenceFilter(mount=MOUNT)
+    feed(h, rock(8.0, seed=1), key=22, t=0.0, pose=pose)
+    assert not feed(h, rock(8.0, seed=2), key=42, t=2.0, pose=pose).confirmed
+    # A neighbour at an inconsistent range does not count either.
+    k = PersistenceFilter(mount=MOUNT)
+    feed(k, rock(8.0, seed=1), key=22, t=0.0, pose=pose)
+    assert not feed(k, rock(10.0, seed=2), key=24, t=2.0, pose=pose).confirmed
+    with pytest.raises(ValueError, match="neighbour_deg"):
+        PersistenceConfig(neighbour_deg=-1.0)
