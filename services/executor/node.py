@@ -54,10 +54,17 @@
   ``collision`` event ``data {collisions, new, x, y}`` (the first message is the baseline).
 * Onboard replan (:mod:`.replan`): on a route leg (phase ``moving`` or ``returning``, not
   paused, not the way home of an abort, a fix within ``fix_timeout_s``) the boat's
-  progress on the current path (the arc length of its projection minus its distance off
-  the path, m: coming back to a leg's start from a blocked attempt counts) must grow by more than
-  ``replan_no_progress_m`` (2 m) within every ``replan_after_s`` (120 clock s; the watch
-  restarts with each new path, resume and fix outage), else the deterministic edge of the
+  progress (:mod:`.progress`, m) must grow by more than ``replan_no_progress_m`` (2 m)
+  within every ``replan_after_s`` (120 clock s; the watch restarts with each new path,
+  resume and fix outage). Progress is measured on the planner's way while a fresh
+  ``planner/local_path`` (optional input: feasible, two or more points, stamped within
+  ``replan_local_path_max_age_s``, 3 clock s) is known: how much closer the boat came along
+  that path (unchanged since the previous tick; a new path alone is no progress), so a
+  detour round a line of rocks counts (rock-garden-01007); else on the current global path
+  (the arc length of its projection minus its distance off the path: coming back to a
+  leg's start from a blocked attempt counts). Backstop: the remaining distance on the
+  global path must also shrink by more than 2 m within every ``replan_detour_max_s`` (600
+  clock s; a planner changing its mind back and forth). Else the deterministic edge of the
   leg's route hop the boat is on is taken as blocked: ``replan_state`` → ``replan`` (the new
   policy saved beside the current one as ``<stem>.replan-<k>.policy.json``) →
   ``handover``; the node switches to the new walker, saves the state (new policy path and
@@ -121,6 +128,7 @@ from common.messages import (
     ExecutorState,
     GlobalPath,
     Health,
+    LocalPath,
     MissionOrigin,
     Odom,
     Reply,
@@ -136,6 +144,7 @@ from services.executor.completion import CompletionDetector, CompletionParams
 from services.executor.eventlog import EVENTS_FILE, TRACK_FILE, append_event, plain
 from services.executor.modewatch import ModeWatch
 from services.executor.paths import edge_points, known_edge, node_xy, polyline_length, project
+from services.executor.progress import ProgressParams, ProgressWatch, Stall, planner_way
 from services.executor.replan import ReplanError, handover, replan, replan_state
 from services.executor.samplelog import SampleLog, SampleLogError, SampleRecord
 from services.executor.walker import (
@@ -207,6 +216,15 @@ class ExecutorConfig(ServiceConfig):
     replan_no_progress_m: float = 2.0
     """Onboard replan: along-route progress (m, default 2) within ``replan_after_s`` up to
     which the boat counts as stalled."""
+    replan_local_path_max_age_s: float = 3.0
+    """Onboard replan: a ``planner/local_path`` stamped within this many clock s (default 3;
+    the planner republishes at 5 Hz) is the planner's way, on which the progress is
+    measured (:mod:`.progress`); older, or none, the global path's."""
+    replan_detour_max_s: float = 600.0
+    """Onboard replan: the backstop (clock s, default 600) of a detour the planner leads
+    the boat on: the remaining distance on the global path itself must shrink by more than
+    ``replan_no_progress_m`` within this long too (a planner changing its mind back and
+    forth)."""
     walker: WalkerParams = field(default_factory=WalkerParams)
     completion: CompletionParams = field(default_factory=CompletionParams)
 
@@ -227,6 +245,8 @@ class ExecutorConfig(ServiceConfig):
                 "max_command_age_s",
                 "replan_after_s",
                 "replan_no_progress_m",
+                "replan_local_path_max_age_s",
+                "replan_detour_max_s",
             ),
         )
 
@@ -359,7 +379,8 @@ def graph_origin(policy: Policy) -> Origin | None:
 
 
 class ExecutorNode(Service):
-    """Policy executor: nav/odom + sonar/depth + sim/truth (optional) + executor/command →
+    """Policy executor: nav/odom + sonar/depth + sim/truth (optional) + planner/local_path
+    (optional) + executor/command →
     executor/global_path, executor/state, executor/events, mission/origin, vehicle/command
     (sampler); events.jsonl, track.csv and state.json in the state dir."""
 
@@ -371,6 +392,7 @@ class ExecutorNode(Service):
         MissionOrigin.TOPIC: MissionOrigin,
         SimTruth.TOPIC: SimTruth,  # optional: a simulator's, for the collision count
         VehicleStatus.TOPIC: VehicleStatus,  # mode recovery after a link outage
+        LocalPath.TOPIC: LocalPath,  # optional: the planner's way, for the replan watch
     }
     outputs = {
         GlobalPath.TOPIC: GlobalPath,
@@ -419,11 +441,16 @@ class ExecutorNode(Service):
         self._track_file: IO[str] | None = None
         self._track_last: float | None = None
         self._collisions: int | None = None
-        # Progress watch of the current route leg (onboard replan): the leg's key, the
-        # best along-route arc length (m) and the clock time (s) it last grew.
-        self._prog_key: tuple[Any, ...] | None = None
-        self._prog_s = 0.0
-        self._prog_t = 0.0
+        # Progress watch of the current route leg (onboard replan, progress.py) and the
+        # planner's latest local path (its way round obstacles).
+        self._watch = ProgressWatch(
+            ProgressParams(
+                after_s=cfg.replan_after_s,
+                min_progress_m=cfg.replan_no_progress_m,
+                detour_max_s=cfg.replan_detour_max_s,
+            )
+        )
+        self._local: LocalPath | None = None
         for k in ("commands_ok", "commands_refused", "arrivals", "samples_logged", "fixes"):
             self.counters[k] = 0
         for f in (self.events_path, self.track_path):
@@ -437,6 +464,7 @@ class ExecutorNode(Service):
         self.subscribe(MissionOrigin.TOPIC, self._on_origin)
         self.subscribe(SimTruth.TOPIC, self._on_truth)
         self.subscribe(VehicleStatus.TOPIC, self._on_vehicle_status)
+        self.subscribe(LocalPath.TOPIC, self._on_local_path)
         self.modewatch = ModeWatch(cfg.status_timeout_s)
         self.mode_thread: threading.Thread | None = None
         self.serve(ExecutorCommand.TOPIC, self._on_command, request_type=ExecutorCommand)
@@ -466,7 +494,7 @@ class ExecutorNode(Service):
         self.origin = graph_origin(m.policy)
         self._distance = m.distance_m
         self._current, self._tracking = None, False
-        self._prog_key = None
+        self._watch.reset()
         w = m.walker
         t = self._time()
         self.log.info(
@@ -792,6 +820,11 @@ class ExecutorNode(Service):
         with self._lock:
             self._depth = msg
 
+    def _on_local_path(self, msg: LocalPath) -> None:
+        """The planner's latest path (the replan watch measures progress on it)."""
+        with self._lock:
+            self._local = msg
+
     def _on_truth(self, msg: SimTruth) -> None:
         """A simulator's ground truth: a rise of its collision count is a ``collision``
         event (the first message sets the baseline; a count that drops, a restarted
@@ -997,12 +1030,12 @@ class ExecutorNode(Service):
     def _watch_progress(self, t: float) -> None:
         """The onboard replan's trigger at clock ``t`` (s): on a route leg (phase moving or
         returning, not paused, not aborting, a fix within ``fix_timeout_s``) the boat's
-        along-route progress (its arc length along the path minus its distance off it, m)
-        must grow by more than ``replan_no_progress_m`` every ``replan_after_s``, else
-        :meth:`_replan_stalled`."""
+        progress (:class:`~.progress.ProgressWatch`: on the planner's fresh local path when
+        there is one, else on the global path) must grow by more than
+        ``replan_no_progress_m`` every ``replan_after_s``, else :meth:`_replan_stalled`."""
         m, cfg, cur, pos = self.mission, self.cfg, self._current, self._position()
         if m is None or cur is None or pos is None:
-            self._prog_key = None
+            self._watch.reset()
             return
         w = m.walker
         fresh = self._last_fix_t is not None and t - self._last_fix_t <= cfg.fix_timeout_s
@@ -1014,25 +1047,19 @@ class ExecutorNode(Service):
             or cur.action_id == "abort"
             or not fresh
         ):
-            self._prog_key = None  # the watch starts again once it applies
+            self._watch.reset()  # the watch starts again once it applies
             return
+        lp = self._local
+        local = (
+            None
+            if lp is None
+            else planner_way(lp.points, lp.feasible, lp.stamp, t, cfg.replan_local_path_max_age_s)
+        )
         key = (m.policy_path, w.node_id, w.leg, cur.action_id)
-        _, q, s = project(cur.points, pos)
-        # Progress: arc length minus the distance off the path, so a boat still coming to
-        # the leg's start (back from a blocked attempt: the leg starts at the edge's near
-        # end) progresses as that distance shrinks.
-        prog = s - math.hypot(float(pos[0]) - q[0], float(pos[1]) - q[1])
-        if key != self._prog_key:
-            self._prog_key, self._prog_s, self._prog_t = key, prog, t
-            return
-        if prog > self._prog_s + cfg.replan_no_progress_m:
-            self._prog_s, self._prog_t = prog, t
-            return
-        if t - self._prog_t < cfg.replan_after_s:
-            return
-        stalled = t - self._prog_t
-        self._prog_t = t  # a refused replan is tried again after another replan_after_s
-        self._replan_stalled(t, s, stalled)
+        stall = self._watch.update(key, t, cur.points, pos, local)
+        if stall is not None:
+            _, _, s = project(cur.points, pos)
+            self._replan_stalled(t, s, stall)
 
     def _stalled_edge(self, w: Walker, s: float) -> int:
         """Index into ``graph.edges`` of the deterministic edge the boat is on: the hop of
@@ -1061,7 +1088,7 @@ class ExecutorNode(Service):
             "deterministic edges only"
         )
 
-    def _replan_stalled(self, t: float, s: float, stalled_s: float) -> None:
+    def _replan_stalled(self, t: float, s: float, stall: Stall) -> None:
         """Replan without the deterministic edge the stalled boat is on (clock ``t`` s, at
         arc length ``s`` m of the current leg): save the new policy beside the old, switch
         to its walker, save the state, publish the ``replan`` event and the new command. A
@@ -1069,8 +1096,13 @@ class ExecutorNode(Service):
         m = self.mission
         assert m is not None and self._current is not None
         w, pos, action = m.walker, self._position(), self._current.action_id
+        stalled_s = stall.stalled_s
         self.log.warning(
-            "no progress on %s for %.0f s (%.1f m along): replanning", action, stalled_s, s
+            "no progress on %s for %.0f s (%.1f m along%s): replanning",
+            action,
+            stalled_s,
+            s,
+            ", on the global path: the planner's detour is too long" if stall.detour else "",
         )
         try:
             blocked = self._stalled_edge(w, s)
@@ -1100,7 +1132,8 @@ class ExecutorNode(Service):
             self._distance,
             m.original,
         )
-        self._current, self._tracking, self._prog_key = None, False, None
+        self._current, self._tracking = None, False
+        self._watch.reset()
         self.count("replans")
         self._run([res.event(), *outs], t, internal=True)
         self._save(t, force=True)

@@ -26,6 +26,7 @@ from common.messages import (
     ExecutorEvent,
     ExecutorState,
     GlobalPath,
+    LocalPath,
     MissionOrigin,
     Odom,
     Reply,
@@ -739,6 +740,78 @@ def test_coming_back_to_the_leg_from_off_the_path_is_progress_not_a_stall(
     # stopped there, off the path: a stall all the same
     stall(rig, -5.0, 0.0, t + 1.0, t + 31.0)
     assert rig.node.mission is not old and "replan" in rig.kinds()
+
+
+WAY_ROUND = np.array([[0.0, 0.0], [0.0, 39.0], [10.0, 39.0], [10.0, 0.0]])
+"""The planner's way round a line of rocks across the first leg (dock (0, 0) → T1
+(10, 0)): 39 m to the side, across, back (rock-garden-01007's detour)."""
+
+
+def on_the_way(d: float) -> tuple[float, float]:
+    """The point ``d`` m along :data:`WAY_ROUND` (ENU m)."""
+    if d <= 39.0:
+        return 0.0, d
+    if d <= 49.0:
+        return d - 39.0, 39.0
+    return 10.0, max(0.0, 88.0 - d)
+
+
+def ticks_on_the_way(
+    rig: Rig, t0: float, n: int, d0: float, speed: float, planner: bool = True
+) -> float:
+    """``n`` clock s from ``t0``, each: the planner's ``WAY_ROUND`` (a fresh stamp, as its
+    5 Hz republication gives; none when not ``planner``), a fix ``d0 + speed·i`` m along
+    it, a tick. Returns the last clock time."""
+    t = t0
+    for i in range(n):
+        t = t0 + i
+        if planner:
+            rig.publish(
+                LocalPath.TOPIC, LocalPath(points=WAY_ROUND, feasible=True, cost=88.0, stamp=t)
+            )
+        rig.odom(*on_the_way(d0 + speed * i), t)
+        rig.step(t)
+    return t
+
+
+def test_a_detour_the_planner_leads_the_boat_on_is_progress_not_a_stall(
+    make,  # noqa: ANN001
+) -> None:
+    # rock-garden-01007: the arc length minus the distance off the global path shrank all
+    # the way out (the boat 39 m to the side): "no progress" for 120 s, the edge declared
+    # blocked. Here 48 s at 1 m/s on the planner's way, the watch at 30 s.
+    rig = make(replan_after_s=30.0)
+    assert rig.cmd("start").ok
+    old = rig.node.mission
+    t = ticks_on_the_way(rig, T0 + 1.0, 49, 0.0, 1.0)  # up to (9, 39)
+    assert rig.node._position().tolist() == [9.0, 39.0]
+    assert rig.node.mission is old and "replan" not in rig.kinds()
+    assert old.walker.phase == "moving" and rig.node.counters["arrivals"] == 0
+    # stopped there, the planner still leading the way round: a stall all the same
+    t = ticks_on_the_way(rig, t + 1.0, 29, 48.0, 0.0)
+    assert rig.node.mission is old and "replan" not in rig.kinds()
+    ticks_on_the_way(rig, t + 1.0, 2, 48.0, 0.0)
+    assert rig.node.mission is not old and "replan" in rig.kinds()
+
+
+def test_without_a_fresh_local_path_the_detour_is_measured_on_the_global_path(
+    make,  # noqa: ANN001
+) -> None:
+    # the planner's path heard once, then no more (a planner stopped): the global measure
+    rig = make(replan_after_s=30.0)
+    assert rig.cmd("start").ok
+    old = rig.node.mission
+    t = ticks_on_the_way(rig, T0 + 1.0, 1, 0.0, 1.0)
+    t = ticks_on_the_way(rig, t + 1.0, 28, 1.0, 1.0, planner=False)
+    assert rig.node.mission is old
+    ticks_on_the_way(rig, t + 1.0, 10, 29.0, 1.0, planner=False)
+    assert rig.node.mission is not old and "replan" in rig.kinds()
+
+
+def test_the_replan_watchs_planner_settings_must_be_positive(tmp_path: Path) -> None:
+    for k in ("replan_local_path_max_age_s", "replan_detour_max_s"):
+        with pytest.raises(ConfigError, match=k):
+            ExecutorConfig(state_dir=str(tmp_path), **{k: 0.0})
 
 
 def test_a_refused_replan_is_an_event_and_the_boat_keeps_its_command(
