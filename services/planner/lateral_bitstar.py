@@ -42,6 +42,25 @@ or the path's end. BIT* grows its tree from the goal (p_end, 0) and searches for
 so the tree's root does not move with the boat (the paper's reason); the solution is
 reversed and mapped to ENU.
 
+**Narrow bottlenecks: the wider way.** When the window is open (the connectivity check
+below) but its coarse route (:func:`.guide.coarse_route`: the cheapest route in the lateral
+metric over the window's free raster) passes a *narrow bottleneck* — a raster cell in a gap
+(its ``guide.narrow_box_m`` square less than ``guide.narrow_share`` free, as the guide's
+bottlenecks) whose free radius (``ClearanceField.free_radius``) is below ``narrow_widen_m``,
+and farther than the clearance plus ``relax_radius_m`` from the boat — the plan looks for
+a way round it first: every narrow bottleneck of the window is closed (the grid cells under
+them marked occupied, so the clearance field, the connectivity check, the guide and the
+search all see it shut) and the window is widened as for a walled one (30 → 60 → 100 m)
+until, so closed, the boat reaches as far along the window as it did through the
+bottleneck. The search then runs in that window on that field (its paths keep the
+clearance of the true grid too: closing only adds obstacles). When no window up to
+``window_width_max_m`` has such a way, the narrow way is searched as before, and without a
+narrow bottleneck on the route nothing changes. Why: in campaign rock-garden-01019 a line
+of rocks crossed the path with a 4.7 m opening 5 m off it (after the mapper's inflation and
+the 0.99 m clearance on both sides, a corridor of about 0.25 m) and a 9.4 m one 36 m to the
+side; BIT* ran out of its 0.5 s on 9 replans and the boat stalled 180 s in the narrow
+opening's mouth (the paper's "trap", 3 of its 10 field runs).
+
 **Differences from the paper's implementation** (OMPL 2.0.1's Python bindings, tested):
 - *No pre-seeded samples; guided thinning instead.* The bindings expose no hook into BIT*'s
   sampler: the state spaces have no trampoline for ``allocDefaultStateSampler``, and neither
@@ -75,7 +94,7 @@ import math
 import time
 import weakref
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import ndimage
@@ -85,7 +104,7 @@ from scipy.sparse.csgraph import connected_components
 from services.planner import raster
 from services.planner.collision import ClearanceField, CollisionParams, Grid
 from services.planner.curvilinear import CurvilinearFrame
-from services.planner.guide import GuideParams, SamplingGuide
+from services.planner.guide import GuideParams, SamplingGuide, coarse_route
 
 try:  # OMPL is the [atom] extra's; the import error is raised when a planner is built
     import ompl.util as ou
@@ -121,7 +140,15 @@ class PlannerParams:
     walled off from the window's far end) the width is doubled, up to this, before the
     plan fails: a way round 30-40 m to the side of a blocked path (the paper's rock
     garden) is found wherever the path runs. A way inside the first window is planned
-    exactly as without it; a window already this wide (or wider) is not widened."""
+    exactly as without it; a window already this wide (or wider) is not widened. The way
+    round a narrow bottleneck (``narrow_widen_m``) is looked for up to this width too."""
+    narrow_widen_m: float = 0.3
+    """When the window's coarse route passes a gap whose free radius (m;
+    ``ClearanceField.free_radius``, itself conservative by about 0.35 m) is below this, the
+    search takes a wider way round it when one exists: such gaps closed, the window widened
+    up to ``window_width_max_m`` (module doc, "Narrow bottlenecks"). 0.3 m: a corridor for
+    the boat's centre under about 1 m wide (an opening under about 3.3 m between occupied
+    cells at 0.99 m clearance); 0: off."""
     behind_m: float = 2.0
     """The window starts this far (m) behind the boat's projection."""
     rewire_factor: float = 1.1
@@ -151,6 +178,8 @@ class PlannerParams:
             raise ValueError("window sizes must be > 0")
         if self.lattice_m <= 0 or self.output_step_m <= 0:
             raise ValueError("lattice_m and output_step_m must be > 0")
+        if self.narrow_widen_m < 0:
+            raise ValueError("narrow_widen_m must be >= 0")
 
 
 def motion_samples(bound_m: float, step_m: float) -> int:
@@ -186,6 +215,28 @@ class Window:
     """The window's nominal far end (the root is (p_end, 0) unless that is blocked)."""
 
 
+@dataclass(frozen=True)
+class Reach:
+    """The connectivity check of one window (:meth:`LateralPlanner.reach`)."""
+
+    window: Window
+    field: ClearanceField
+    """The clearance field searched (relaxed near the boat)."""
+    reach: np.ndarray
+    """n_p × n_q bool: the (p, q) raster's free cells the boat's cell is connected to."""
+    ps: np.ndarray
+    qs: np.ndarray
+    boat_label: int
+    """The boat's component label (0: the boat's cell is not free: boxed in)."""
+    p_reach: float
+    """The largest p (m) of a reachable raster cell (-inf when none)."""
+
+    @property
+    def width(self) -> float:
+        """The window's width (m)."""
+        return self.window.q_max - self.window.q_min
+
+
 @dataclass
 class Plan:
     """One planning result. ``points`` n×2 ENU from the boat on (empty when infeasible);
@@ -201,6 +252,9 @@ class Plan:
     planning_ms: float = 0.0
     improvements: int = 0
     window: Window | None = None
+    wider_way: bool = False
+    """The window's best route was through a narrow bottleneck and the search ran with such
+    bottlenecks closed, in a window wide enough for the way round (module doc)."""
     search: Search | None = field(default=None, repr=False)
 
 
@@ -409,6 +463,22 @@ def _weak_method(method: Callable[[object], bool]) -> Callable[[object], bool]:
     return call
 
 
+def plugged(grid: Grid, xy: np.ndarray) -> Grid:
+    """``grid`` with the cells under the ENU points ``xy`` (k×2, m) occupied (255): the
+    narrow bottlenecks closed (module doc). Grown with unknown cells (128, as outside a
+    grid) where a point lies beyond it; ``grid`` itself is not changed."""
+    res = grid.resolution
+    cols = np.floor((xy[:, 0] - grid.origin_x) / res).astype(np.int64)
+    rows = np.floor((xy[:, 1] - grid.origin_y) / res).astype(np.int64)
+    h, w = grid.prob.shape
+    r0, c0 = min(0, int(rows.min())), min(0, int(cols.min()))
+    r1, c1 = max(h, int(rows.max()) + 1), max(w, int(cols.max()) + 1)
+    prob = np.full((r1 - r0, c1 - c0), 128, dtype=np.uint8)
+    prob[-r0 : h - r0, -c0 : w - c0] = grid.prob
+    prob[rows - r0, cols - c0] = 255
+    return Grid(grid.origin_x + c0 * res, grid.origin_y + r0 * res, res, prob)
+
+
 def clearance_of_hull(width_m: float, margin_m: float) -> float:
     """The planner's clearance (m): the hull's half-width plus the margin."""
     return 0.5 * float(width_m) + float(margin_m)
@@ -508,29 +578,130 @@ class LateralPlanner:
             boat_label = int(np.bincount(cand).argmax()) if cand.size else 0
         return labels, ps, qs, boat_label
 
-    def _guide(
+    def reach(
+        self, frame: CurvilinearFrame, fld: ClearanceField, w: Window, knight: bool = True
+    ) -> Reach:
+        """The connectivity check of window ``w`` in ``fld`` (:meth:`connectivity`, with the
+        knight moves only when the 8 neighbours do not reach near the window's end, and
+        only with ``knight``)."""
+        for kn in (False, True)[: 1 + knight]:
+            labels, ps, qs, lb = self.connectivity(frame, fld, w, kn)
+            reach = labels == lb if lb else np.zeros(labels.shape, dtype=bool)
+            rows = np.nonzero(reach.any(axis=1))[0]
+            p_reach = float(ps[rows.max()]) if rows.size else -math.inf
+            if p_reach >= self._min_end(w):
+                break
+        return Reach(w, fld, reach, ps, qs, lb, p_reach)
+
+    def _min_end(self, w: Window) -> float:
+        """How far (p, m) the boat must reach for ``w`` to count as open (not walled)."""
+        return w.p_end - max(self.params.window_length_m / 4, 2)
+
+    def _widened(
+        self, start: Reach, at: Callable[[float], Reach], through: Callable[[Reach], bool]
+    ) -> Reach:
+        """``start``, or, while not ``through``, the check ``at`` the width (m) doubled up
+        to ``window_width_max_m``: the last one checked."""
+        c = start
+        while not through(c) and c.width < self.params.window_width_max_m - 1e-9:
+            c = at(min(2.0 * c.width, self.params.window_width_max_m))
+        return c
+
+    def _root(self, frame: CurvilinearFrame, c: Reach) -> tuple[float, float]:
+        """The search root: (p_end, 0), or when that is blocked or walled off from the boat,
+        the reachable free cell with the largest p, then the smallest |q|."""
+        w, ps, qs = c.window, c.ps, c.qs
+        i_end = int(np.clip(np.rint((w.p_end - w.p_min) / self.params.lattice_m), 0, len(ps) - 1))
+        j0 = int(np.argmin(np.abs(qs)))
+        root_free = bool(c.field.free(frame.to_enu(np.array([w.p_end]), np.zeros(1)))[0])
+        if root_free and c.reach[i_end, j0]:
+            return (w.p_end, 0.0)
+        i = int(np.nonzero(c.reach.any(axis=1))[0].max())
+        j = int(np.argmin(np.where(c.reach[i], np.abs(qs), np.inf)))
+        return (float(ps[i]), float(qs[j]))
+
+    @staticmethod
+    def _cell(c: Reach, p: float, q: float) -> tuple[int, int]:
+        """The reachable raster cell nearest (p, q) (m)."""
+        cells = np.argwhere(c.reach)
+        k = np.argmin(np.hypot(c.ps[cells[:, 0]] - p, c.qs[cells[:, 1]] - q))
+        return int(cells[k, 0]), int(cells[k, 1])
+
+    def narrow(self, frame: CurvilinearFrame, c: Reach, boat_xy: np.ndarray) -> np.ndarray:
+        """The narrow bottlenecks of ``c`` (n_p × n_q bool; module doc): reachable cells
+        whose ``guide.narrow_box_m`` square is less than ``guide.narrow_share`` free (beyond
+        the window's edges counted as mirrored, not as blocked) and whose free radius is
+        below ``narrow_widen_m``, farther than the clearance plus ``relax_radius_m`` (m)
+        from the boat (its own neighbourhood is never closed)."""
+        G, step = self.params.guide, self.params.lattice_m
+        size = 2 * int(round(G.narrow_box_m / (2 * step))) + 1
+        share = ndimage.uniform_filter(c.reach.astype(float), size=size, mode="reflect")
+        tight = c.reach & (share < G.narrow_share)
+        i, j = np.nonzero(tight)
+        xy = frame.to_enu(c.ps[i], c.qs[j])
+        far = np.hypot(*(xy - np.asarray(boat_xy, float)).T) > (
+            self.clearance + self.collision.relax_radius_m
+        )
+        tight[i, j] = far & (c.field.free_radius(xy) < self.params.narrow_widen_m)
+        return tight
+
+    def wider_way(
         self,
+        grid: Grid,
         frame: CurvilinearFrame,
-        fld: ClearanceField,
-        reach: np.ndarray,
-        ps: np.ndarray,
-        qs: np.ndarray,
-        w: Window,
-    ) -> SamplingGuide | None:
+        boat_xy: np.ndarray,
+        c: Reach,
+        at: Callable[[float], Reach],
+    ) -> Reach | None:
+        """The check of a window in which the boat gets round the narrow bottlenecks its
+        coarse route in ``c`` passes (module doc, "Narrow bottlenecks"): the bottlenecks
+        closed, ``c``'s window or one widened (``at`` a width, on ``grid``) until the boat
+        reaches as far as in ``c``. None when the route passes none, or there is no such
+        way up to ``window_width_max_m``."""
+        if self.params.narrow_widen_m <= 0 or c.boat_label == 0:
+            return None
+        tight = self.narrow(frame, c, boat_xy)
+        if not tight.any():
+            return None
+        route = coarse_route(
+            c.reach,
+            c.ps,
+            c.qs,
+            self._cell(c, *c.window.boat),
+            self._cell(c, *self._root(frame, c)),
+            self.params.lateral_weight,
+        )
+        ij = np.rint((route - (c.ps[0], c.qs[0])) / self.params.lattice_m).astype(int)
+        if not len(route) or not tight[ij[:, 0], ij[:, 1]].any():
+            return None
+
+        def closed(o: Reach, tight: np.ndarray | None = None) -> Reach:
+            """``o``'s window checked again with its narrow bottlenecks closed."""
+            tight = self.narrow(frame, o, boat_xy) if tight is None else tight
+            if not tight.any():
+                return o
+            i, j = np.nonzero(tight)
+            shut = plugged(grid, frame.to_enu(o.ps[i], o.qs[j]))
+            fld = self.search_field(shut, frame, o.window, boat_xy)
+            return self.reach(frame, fld, o.window, knight=False)  # a wide way: 8-connected
+
+        need = c.p_reach - 2.0 * self.params.lattice_m  # as far as through the bottleneck
+
+        def through(o: Reach) -> bool:
+            return o.boat_label > 0 and o.p_reach >= need
+
+        wide = self._widened(closed(c, tight), lambda width: closed(at(width)), through)
+        return wide if through(wide) else None
+
+    def _guide(self, frame: CurvilinearFrame, c: Reach) -> SamplingGuide | None:
         """The sampling guide from the boat's to the root's raster cell (:mod:`.guide`)."""
-        cells = np.argwhere(reach)
-
-        def nearest(p: float, q: float) -> tuple[int, int]:
-            i, j = cells[np.argmin(np.hypot(ps[cells[:, 0]] - p, qs[cells[:, 1]] - q))]
-            return int(i), int(j)
-
-        P = self.params
+        P, fld, w = self.params, c.field, c.window
         return SamplingGuide.build(
-            reach,
-            ps,
-            qs,
+            c.reach,
+            c.ps,
+            c.qs,
             lambda p, q: fld.free_radius(frame.to_enu(p, q)),
-            (nearest(*w.boat), nearest(*w.root)),
+            (self._cell(c, *w.boat), self._cell(c, *w.root)),
             P.lateral_weight,
             P.guide,
             P.initial_samples,
@@ -577,50 +748,51 @@ class LateralPlanner:
             return done(Plan(True, rest, frame.length - w.boat[0], trivial=True))
         if not fld.free(np.asarray(boat_xy, float)[None])[0]:
             return done(Plan(False, np.zeros((0, 2)), math.inf, reason="boat in an obstacle"))
-        min_end = w.p_end - max(self.params.window_length_m / 4, 2)
-        width = w.q_max - w.q_min
-        while True:
-            for knight in (False, True):  # the knight moves only when the 8 neighbours fail
-                labels, ps, qs, lb = self.connectivity(frame, fld, w, knight)
-                reach = labels == lb
-                end_i = np.nonzero(reach.any(axis=1))[0] if lb else np.zeros(0, dtype=int)
-                if end_i.size and ps[end_i.max()] >= min_end:
-                    break
-            walled = lb == 0 or end_i.size == 0 or ps[end_i.max()] < min_end
-            if not walled or width >= self.params.window_width_max_m - 1e-9:
-                break
-            width = min(2.0 * width, self.params.window_width_max_m)  # look wider
-            w = self.window(frame, boat_xy, stochastic, p_hint, width)
-            fld = self.search_field(grid, frame, w, boat_xy)
-        if lb == 0:
+
+        def at(width: float) -> Reach:
+            """The connectivity check of the window ``width`` (m) wide."""
+            wider = self.window(frame, boat_xy, stochastic, p_hint, width)
+            return self.reach(frame, self.search_field(grid, frame, wider, boat_xy), wider)
+
+        def through(c: Reach) -> bool:
+            return c.boat_label > 0 and c.p_reach >= self._min_end(c.window)
+
+        # look wider while no free way crosses the window
+        c = self._widened(self.reach(frame, fld, w), at, through)
+        w = c.window
+        if c.boat_label == 0:
             return done(Plan(False, np.zeros((0, 2)), math.inf, reason="boat boxed in"))
-        if end_i.size == 0 or ps[end_i.max()] < min_end:
+        if not through(c):
             return done(
                 Plan(False, np.zeros((0, 2)), math.inf, reason="no free way through the window")
             )
-        root = (w.p_end, 0.0)
-        i_end = int(np.clip(np.rint((w.p_end - w.p_min) / self.params.lattice_m), 0, len(ps) - 1))
-        j0 = int(np.argmin(np.abs(qs)))
-        root_free = bool(fld.free(frame.to_enu(np.array([w.p_end]), np.zeros(1)))[0])
-        if not (root_free and reach[i_end, j0]):  # blocked, or walled off from the boat
-            i = int(end_i.max())
-            j = int(np.argmin(np.where(reach[i], np.abs(qs), np.inf)))
-            root = (float(ps[i]), float(qs[j]))
-        w = Window(w.p_min, w.p_max, w.q_min, w.q_max, w.boat, root, w.p_end)
+        wide = self.wider_way(grid, frame, boat_xy, c, at)
+        if wide is not None:
+            c = wide
+        root = self._root(frame, c)
+        w = replace(c.window, root=root)
+        c, fld = replace(c, window=w), c.field
         search = Search(frame, fld, w, self.params, self.collision.unknown_cost)
         tail = (
             frame.resample(w.p_end, frame.length, self.params.output_step_m)[1:]
             if root == (w.p_end, 0.0)
             else np.zeros((0, 2))
         )
-        plan = Plan(False, np.zeros((0, 2)), math.inf, reason="no solution yet", search=search)
+        plan = Plan(
+            False,
+            np.zeros((0, 2)),
+            math.inf,
+            reason="no solution yet",
+            search=search,
+            wider_way=wide is not None,
+        )
         first_s = self.params.first_solution_s if first_solution_s is None else first_solution_s
         deadline = t0 + first_s
         G = self.params.guide
         guide_at = t0 + G.after_s if G.enabled else math.inf
         while (now := time.perf_counter()) < deadline:
             if search.guide is None and now >= guide_at:
-                guide = self._guide(frame, fld, reach, ps, qs, w)
+                guide = self._guide(frame, c)
                 if guide is not None:
                     search.start_guide(guide)
                 guide_at = math.inf

@@ -28,7 +28,10 @@ rate with the newest inputs and, unless holding, plans when
 
 Since OMPL's BITstar cannot keep its tree across a moved goal (see
 :mod:`.lateral_bitstar`), each of these is a new search; a path that is still free is kept
-as it is. While no collision-free path exists, nothing is published for
+as it is. Every search decides afresh whether to take the wider way round a narrow
+bottleneck (:mod:`.lateral_bitstar`, "Narrow bottlenecks"), so successive replans near a
+narrow opening with a wide one in reach keep choosing the wide one; the ``wider_way``
+counter counts the plans that did. While no collision-free path exists, nothing is published for
 ``infeasible_after_s`` (clock s; the controller holds on a stale path after 1 s anyway),
 then a path with ``feasible = false`` is, on every step, until a path is found.
 """
@@ -271,6 +274,8 @@ class PlannerSession:
             self.infeasible_since = None
             self.counters["no_path_ms"] = 0
             self._count("trivial" if plan.trivial else "searches")
+            if plan.wider_way:
+                self._count("wider_way")
             if plan.trivial:
                 solved(plan)
         else:

@@ -96,14 +96,17 @@ def test_keep_thins_outside_the_tubes_at_the_configured_rate_and_stops_when_inac
 
 def test_guided_search_threads_a_narrow_gap_and_keeps_the_clearance() -> None:
     # a wall across the path with one opening 2.6 m wide beside it: after the clearance on
-    # both sides, a corridor of about 0.6 m
-    gb = GridBuilder().box(19.5, -40, 20.5, 3.0).box(19.5, 5.6, 20.5, 40)
+    # both sides, a corridor of about 0.6 m; the wall spans a grid wider than the widest
+    # window (100 m), so there is no way round the narrow opening and it is searched
+    gb = GridBuilder(size_m=120.0, origin=(-20.0, -60.0))
+    gb.box(19.5, -60, 20.5, 3.0).box(19.5, 5.6, 20.5, 60)
     g = gb.grid()
     path = np.column_stack([np.linspace(0, 60, 61), np.zeros(61)])
     params = PlannerParams(seed=11, guide=GuideParams(after_s=0.0))
     pl = LateralPlanner(params, CollisionParams(), CLEARANCE)
     plan = pl.plan(g, path, np.array([0.0, 0.0]), first_solution_s=20.0, improve_s=0.0)
     assert plan.feasible, plan.reason
+    assert not plan.wider_way
     assert plan.search is not None and plan.search.guide is not None  # the guide ran
     assert not plan.search.guide.active  # and stopped thinning at the first solution
     d = distance_to_occupied(g, densify(plan.points, 0.05))
