@@ -55,11 +55,13 @@ until, so closed, the boat reaches as far along the window as it did through the
 bottleneck. The search then runs in that window on that field (its paths keep the
 clearance of the true grid too: closing only adds obstacles). When no window up to
 ``window_width_max_m`` has such a way, the narrow way is searched as before, and without a
-narrow bottleneck on the route nothing changes. Why: in campaign rock-garden-01019 a line
-of rocks crossed the path with a 4.7 m opening 5 m off it (after the mapper's inflation and
-the 0.99 m clearance on both sides, a corridor of about 0.25 m) and a 9.4 m one 36 m to the
-side; BIT* ran out of its 0.5 s on 9 replans and the boat stalled 180 s in the narrow
-opening's mouth (the paper's "trap", 3 of its 10 field runs).
+narrow bottleneck on the route nothing changes. Off by default (``narrow_widen_m`` 0; see
+its doc for the campaign's evidence against it as it stands). Why: in campaign
+rock-garden-01019 a line of rocks crossed the path with a 4.7 m opening 5 m off it
+(after the mapper's inflation and the 0.99 m clearance on both sides, a corridor of
+about 0.25 m) and a 9.4 m one 36 m to the side; BIT* ran out of its 0.5 s on 9 replans
+and the boat stalled 180 s in the narrow opening's mouth (the paper's "trap", 3 of its 10
+field runs).
 
 **Differences from the paper's implementation** (OMPL 2.0.1's Python bindings, tested):
 - *No pre-seeded samples; guided thinning instead.* The bindings expose no hook into BIT*'s
@@ -142,13 +144,18 @@ class PlannerParams:
     garden) is found wherever the path runs. A way inside the first window is planned
     exactly as without it; a window already this wide (or wider) is not widened. The way
     round a narrow bottleneck (``narrow_widen_m``) is looked for up to this width too."""
-    narrow_widen_m: float = 0.3
+    narrow_widen_m: float = 0.0
     """When the window's coarse route passes a gap whose free radius (m;
     ``ClearanceField.free_radius``, itself conservative by about 0.35 m) is below this, the
     search takes a wider way round it when one exists: such gaps closed, the window widened
     up to ``window_width_max_m`` (module doc, "Narrow bottlenecks"). 0.3 m: a corridor for
     the boat's centre under about 1 m wide (an opening under about 3.3 m between occupied
-    cells at 0.99 m clearance); 0: off."""
+    cells at 0.99 m clearance). 0 (the default): off. Off because in the campaign with 0.3
+    (d0043aa) 3 of the first 4 rock-garden missions, which had all passed without it, hit
+    a submerged rock in the line: their tracks turn along the line at it (rock-garden-01000,
+    -01003) or brush the narrow opening's edge (-01002), among rocks the camera cannot see
+    and the forward sonar sees late; the likely trigger is the rule closing the narrow
+    opening once the boat is at it (the runs kept no planner counters to confirm it)."""
     behind_m: float = 2.0
     """The window starts this far (m) behind the boat's projection."""
     rewire_factor: float = 1.1

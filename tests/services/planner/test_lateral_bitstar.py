@@ -102,23 +102,22 @@ def rock_garden(narrow_open: bool) -> GridBuilder:
     return gb
 
 
-def test_rock_garden_narrow_gap_open_gives_way_to_the_wide_one_in_reach() -> None:
-    # the 3 m gap leaves the boat's centre a corridor of about 0.5 m: a narrow bottleneck
-    # (narrow_widen_m), so the wide gap, in the 60 m window, is taken instead
+def test_rock_garden_narrow_gap_open_is_taken_by_default() -> None:
     g = rock_garden(narrow_open=True).grid()
     plan = planner().plan(g, straight(), np.array([0.0, 0.0]), first_solution_s=FIRST_S)
+    assert plan.feasible and not plan.wider_way
+    assert_clear(g, plan.points)
+    at_wall = plan.points[np.abs(plan.points[:, 0] - 25) < 1.0]
+    assert ((at_wall[:, 1] > 1.0) & (at_wall[:, 1] < 4.0)).all()
+    # with the wider-way rule on: the 3 m gap leaves the boat's centre a corridor of about
+    # 0.5 m, a narrow bottleneck, so the wide gap, in the 60 m window, is taken instead
+    wider = planner(narrow_widen_m=0.3)
+    plan = wider.plan(g, straight(), np.array([0.0, 0.0]), first_solution_s=FIRST_S)
     assert plan.feasible and plan.wider_way
     assert_clear(g, plan.points)
     at_wall = plan.points[np.abs(plan.points[:, 0] - 25) < 1.0]
     assert len(at_wall) and ((at_wall[:, 1] > 20.0) & (at_wall[:, 1] < 28.0)).all()
     assert plan.window is not None and plan.window.q_max - plan.window.q_min == 60.0
-    # without the rule the narrow gap is threaded, as it always was
-    narrow = planner(narrow_widen_m=0.0)
-    plan = narrow.plan(g, straight(), np.array([0.0, 0.0]), first_solution_s=FIRST_S)
-    assert plan.feasible and not plan.wider_way
-    assert_clear(g, plan.points)
-    at_wall = plan.points[np.abs(plan.points[:, 0] - 25) < 1.0]
-    assert ((at_wall[:, 1] > 1.0) & (at_wall[:, 1] < 4.0)).all()
 
 
 def test_rock_garden_narrow_gap_closed_wide_gap_found_only_when_stochastic() -> None:

@@ -52,7 +52,10 @@ def rock_line(wide_open: bool = True) -> Grid:
 
 
 def planner(**kw) -> LateralPlanner:  # noqa: ANN003
-    return LateralPlanner(PlannerParams(**kw), CollisionParams(), CLEARANCE)
+    """The planner with the wider-way rule on (0.3 m; off by default) unless ``kw`` says."""
+    return LateralPlanner(
+        PlannerParams(**{"narrow_widen_m": 0.3, **kw}), CollisionParams(), CLEARANCE
+    )
 
 
 def assert_clear(grid: Grid, points: np.ndarray) -> None:
@@ -84,7 +87,7 @@ def test_the_narrow_opening_leaves_a_corridor_of_a_few_decimetres() -> None:
 )
 def test_rock_garden_01019_goes_round_by_the_wide_opening(boat: tuple[float, float]) -> None:
     g = rock_line()
-    # the planner as the repository configures it, with a budget a loaded machine meets
+    # the rule on, with a budget a loaded machine meets
     # (which way it takes is the point here, not how fast: bench/planner.py times it)
     plan = planner().plan(g, PATH, np.array(boat), first_solution_s=FIRST_S)
     assert plan.feasible, plan.reason
