@@ -14,6 +14,8 @@
   no separate fix topic — the vehicle publishes one ``nav/odom`` per GNSS position. After
   each sample, and on every ``tick``, the detector's ``status(t)`` is asked and a completed
   path is reported with ``walker.arrived(t)``.
+* While crossing, each ``nav/odom``'s forward speed also goes to ``walker.speed`` (the
+  wind-aware timer, :mod:`.underway`: the limit stretched to the speed the boat makes).
 * ``tick`` (``tick_hz``, 5 clock-Hz; :meth:`ExecutorNode.step` takes the time so tests drive
   it) runs the walker's timers (crossing limit, sampling hold, sample confirmation).
 * Sampling: on ``TriggerSampler`` a background thread queries ``vehicle/command`` (op
@@ -813,6 +815,8 @@ class ExecutorNode(Service):
                     self._track_row(msg)
             if m is not None and not self.refusal:
                 t = self._time()
+                if m.walker.phase == "attempting":
+                    self._run(m.walker.speed(t, float(msg.v)), t, internal=True)
                 self._check_arrival(t)
                 self._refresh(t)
 

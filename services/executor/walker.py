@@ -27,6 +27,10 @@ act on, in order: :class:`PublishPath` (``executor/global_path``), :class:`HoldS
   end if it is a new target); the limit reached in :meth:`Walker.tick` (or an arrival
   reported after it) → ``U`` (the ``blocked`` branch, whose OR node starts at the edge's
   near end: its action takes the boat back, as the policy says).
+* Wind-aware timer (:meth:`Walker.speed`, :mod:`.underway`): the odometry's forward speed
+  during a crossing stretches the limit to the edge's length at the speed the boat makes
+  under way (a head wind, weeds), at most ``timer_max_stretch`` (2) times the nominal
+  crossing time; never shorter than the paper's limit.
 * Operator commands: :meth:`Walker.pause` (hold; every timer frozen) / :meth:`Walker.resume`
   (the current path again), :meth:`Walker.abort` (home over known-open edges, see there),
   :meth:`Walker.skip` (a target is not to be sampled), :meth:`Walker.force` (decide the
@@ -67,6 +71,7 @@ from services.executor.paths import (
     route_path,
     split_at,
 )
+from services.executor.underway import UnderwaySpeed, timer_speed
 
 Phase = Literal["idle", "moving", "attempting", "sampling", "returning", "done", "aborted"]
 PHASES: tuple[str, ...] = get_args(Phase)
@@ -97,6 +102,15 @@ class WalkerParams:
             the snapshot and the restore counts on a running timer (True: the boat kept
             going while the executor was down) or not (False: the elapsed time at the
             snapshot is kept as it was).
+        timer_max_stretch: the wind-aware timer (:mod:`.underway`): the crossing time in
+            the limit is the edge's length at the speed the boat makes under way, at most
+            this many times the nominal one (2; 1 = the paper's fixed timer).
+        timer_underway_mps: odometry speed from which the boat counts as under way, m/s
+            (0.15: holding station or stopped does not stretch the timer).
+        timer_min_underway_s: seconds under way on the crossing before the measured speed
+            is used, s (20).
+        timer_stretch_event_s: a stretched limit is announced (event ``timer``) when it
+            has grown by this many seconds since the last announcement, s (10).
     """
 
     speed_mps: float = 0.8
@@ -110,11 +124,17 @@ class WalkerParams:
     max_step_m: float = DEFAULT_MAX_STEP_M
     endpoint_tol_m: float = DEFAULT_ENDPOINT_TOL_M
     resume_counts_downtime: bool = True
+    timer_max_stretch: float = 2.0
+    timer_underway_mps: float = 0.15
+    timer_min_underway_s: float = 20.0
+    timer_stretch_event_s: float = 10.0
 
     def __post_init__(self) -> None:
-        positive = ("speed_mps", "timer_factor", "max_step_m")
+        positive = ("speed_mps", "timer_factor", "max_step_m", "timer_stretch_event_s")
         non_negative = (
             "timer_margin_s",
+            "timer_underway_mps",
+            "timer_min_underway_s",
             "goal_tolerance_m",
             "sample_hold_s",
             "sample_confirm_timeout_s",
@@ -127,14 +147,20 @@ class WalkerParams:
             if not math.isfinite(value) or value < 0 or (name in positive and value == 0):
                 bound = "> 0" if name in positive else ">= 0"
                 raise ValueError(f"WalkerParams.{name} {value} must be finite and {bound}")
+        if not (math.isfinite(self.timer_max_stretch) and self.timer_max_stretch >= 1):
+            raise ValueError(
+                f"WalkerParams.timer_max_stretch {self.timer_max_stretch} must be finite and >= 1"
+            )
         if not 1 <= self.sampler_channel <= 32:
             raise ValueError(f"WalkerParams.sampler_channel {self.sampler_channel} not in 1..32")
         if not 800 <= self.sampler_pwm <= 2200:
             raise ValueError(f"WalkerParams.sampler_pwm {self.sampler_pwm} not in 800..2200 µs")
 
-    def timer_limit_s(self, length_m: float) -> float:
-        """Time allowed to cross a stochastic edge of ``length_m`` metres, seconds."""
-        return length_m / self.speed_mps * self.timer_factor + self.timer_margin_s
+    def timer_limit_s(self, length_m: float, speed_mps: float | None = None) -> float:
+        """Time allowed to cross a stochastic edge of ``length_m`` metres at ``speed_mps``
+        (m/s; default the nominal ``speed_mps``), seconds."""
+        v = self.speed_mps if speed_mps is None else speed_mps
+        return length_m / v * self.timer_factor + self.timer_margin_s
 
 
 # --------------------------------------------------------------------------- outputs
@@ -249,6 +275,8 @@ class Walker:
         self._pause_t: float | None = None
         self._pause_point: np.ndarray | None = None
         self._limit_s = 0.0
+        self._announced_s = 0.0
+        self._underway: UnderwaySpeed | None = None
         self._outcome: str | None = None
         self._sample_target: int | None = None
         self._triggered = False
@@ -367,6 +395,8 @@ class Walker:
             e = self.policy.graph.stochastic_edges[leg.edge_id]
             self.phase = "attempting"
             self._limit_s = self.params.timer_limit_s(e.length)
+            self._announced_s = self._limit_s
+            self._underway = UnderwaySpeed(self.params.timer_underway_mps)
             self._start_step(t)
             self._event(
                 out,
@@ -522,6 +552,39 @@ class Walker:
             return r
         out: list[Output] = []
         self._timers(t, out)
+        return self._accept(t, out)
+
+    def speed(self, t: float, v_mps: float) -> list[Output]:
+        """An odometry sample: forward speed over ground ``v_mps`` (m/s) at ``t``.
+
+        While crossing (not paused, not decided) it feeds the under way speed
+        (:mod:`.underway`) and the limit becomes the longer of the nominal one and the
+        edge's length at the speed the boat makes (at most ``timer_max_stretch`` times the
+        nominal crossing time); an event ``timer`` announces a limit grown by
+        ``timer_stretch_event_s``. Otherwise nothing happens (an empty list).
+        """
+        if r := self._check_time("speed", t):
+            return r
+        out: list[Output] = []
+        u = self._underway
+        if self.phase == "attempting" and self._outcome is None and not self.paused and u:
+            u.add(float(t), float(v_mps))
+            p = self.params
+            v = timer_speed(p.speed_mps, u.mean_mps(p.timer_min_underway_s), p.timer_max_stretch)
+            leg = self._cur_leg()
+            length = self.policy.graph.stochastic_edges[leg.edge_id].length
+            self._limit_s = max(self._limit_s, p.timer_limit_s(length, v))
+            if self._limit_s >= self._announced_s + p.timer_stretch_event_s:
+                self._announced_s = self._limit_s
+                self._event(
+                    out,
+                    "timer",
+                    f"edge {leg.edge_id}: timer {self._limit_s:.0f} s for {length:.0f} m "
+                    f"(the boat makes {v:.2f} m/s under way, nominal {p.speed_mps:g})",
+                    edge_id=leg.edge_id,
+                    limit_s=self._limit_s,
+                    speed_mps=v,
+                )
         return self._accept(t, out)
 
     def arrived(self, t: float) -> list[Output]:
@@ -823,6 +886,8 @@ class Walker:
             "skipped": list(self.skipped),
             "timer": timer,
             "limit_s": self._limit_s,
+            "announced_s": self._announced_s,
+            "underway": None if self._underway is None else self._underway.to_dict(),
             "outcome": self._outcome,
             "sample": None
             if self._sample_target is None
@@ -898,6 +963,15 @@ class Walker:
         pp = s["pause_point"]
         self._pause_point = None if pp is None else as_points([pp], "pause_point")[0]
         self._limit_s = float(s["limit_s"])
+        # Snapshots written before the wind-aware timer have neither key.
+        self._announced_s = float(s.get("announced_s", self._limit_s))
+        uw = s.get("underway")
+        try:
+            self._underway = (
+                None if uw is None else UnderwaySpeed.from_dict(uw, self.params.timer_underway_mps)
+            )
+        except ValueError as exc:
+            raise ValueError(f"snapshot: {exc}") from exc
         self._outcome = s["outcome"]
         if self._outcome not in (None, "T", "U"):
             raise ValueError(f"snapshot: outcome {self._outcome!r} is not T, U or null")

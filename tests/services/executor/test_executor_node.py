@@ -283,6 +283,28 @@ def test_an_attempt_reached_in_time_is_open_and_a_late_one_blocked(
     assert rig.node.detector.status(rig.t).done is False
 
 
+def test_a_slow_crossing_under_way_stretches_the_timer_from_the_odometry(
+    make,  # noqa: ANN001
+    vehicle: FakeVehicle,
+) -> None:
+    """The wind-aware timer's wiring: each nav/odom's forward speed during the crossing
+    goes to the walker (services/executor/underway.py); at 0.3 m/s, under half the
+    nominal 0.8, the pinch's 5 m get the limit of 0.4 m/s (the stretch's cap)."""
+    rig = make()
+    t_cross = to_attempt(rig, vehicle)
+    t = t_cross
+    while t < t_cross + LIMIT0 + 0.5:  # under way, 1 m into the 5 m pinch
+        t += 0.5
+        rig.odom(10.0, 1.0, t, v=0.3)
+        rig.step(t)
+    w = rig.node.mission.walker
+    stretched = 5.0 / 0.4 * 1.5 + 30.0
+    assert w.phase == "attempting" and w.edges == ["A", "A"]
+    assert w.timer_left_s(t) == pytest.approx(stretched - (t - t_cross))
+    rig.step(t_cross + stretched + 0.1)
+    assert w.edges == ["U", "A"]
+
+
 def test_operator_commands_are_answered_ok_or_with_the_reason(
     make,  # noqa: ANN001
     bus: Bus,
