@@ -69,6 +69,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from common.config import require_positive
 from services.executor.paths import as_points, polyline_length, project
 
 
@@ -114,10 +115,7 @@ class ProgressParams:
     detour_max_s: float = 600.0
 
     def __post_init__(self) -> None:
-        for name in ("after_s", "min_progress_m", "detour_max_s"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and not isinstance(v, bool) and v > 0):
-                raise ValueError(f"ProgressParams.{name} {v!r} must be a number > 0")
+        require_positive(self, ("after_s", "min_progress_m", "detour_max_s"), "ProgressParams.")
 
 
 @dataclass(frozen=True)
