@@ -43,8 +43,9 @@ Figures (:func:`summarize`; over the *finished* records, errors counted apart):
 * ``edge_decisions_correct_rate``: correct / (correct + wrong) stochastic-edge decisions
   (``A``, never attempted, counts neither); None without any decision.
 * ``regret``: ``distance_m / optimum_m - 1`` (dimensionless; 0.1 = 10 % longer than the
-  clairvoyant tour of the drawn world) of the *completed* missions with ``optimum_m > 0``
-  (an unfinished tour's distance is not comparable with the whole tour's optimum):
+  clairvoyant tour of the drawn world) of the *completed* missions that sampled every target
+  reachable in the drawn world, with ``optimum_m > 0`` (an unfinished tour's distance, or
+  a tour home with targets given up, is not comparable with the whole tour's optimum):
   ``median``, ``p90`` (linear interpolation between order statistics, numpy's default),
   ``n``; None figures without any.
 
@@ -120,12 +121,15 @@ def _rate(num: float, den: float) -> float | None:
 
 
 def regrets(records: Sequence[MissionRecord]) -> list[float]:
-    """``distance_m / optimum_m - 1`` of the finished, completed records with
-    ``optimum_m > 0``, in record order."""
+    """``distance_m / optimum_m - 1`` of the finished, completed records that sampled
+    every reachable target, with ``optimum_m > 0``, in record order."""
     return [
         r.distance_m / r.optimum_m - 1.0
         for r in records
-        if r.status == "finished" and r.completed and r.optimum_m > 0
+        if r.status == "finished"
+        and r.completed
+        and r.targets_sampled >= r.targets_reachable
+        and r.optimum_m > 0
     ]
 
 

@@ -12,7 +12,7 @@ from typing import Any
 
 import pytest
 
-from sim.campaign.report import failure_reasons, main, summarize, write_report
+from sim.campaign.report import failure_reasons, main, regrets, summarize, write_report
 from sim.campaign.results import RESULTS_FILE, MissionRecord, score_edges
 
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -115,6 +115,17 @@ def test_the_bench_keys_match_the_hand_computed_figures() -> None:
     }
     assert s["paper"]["rock_garden_success"] == 0.70
     assert s["paper"]["interventions_per_mission"] == pytest.approx(2 / 7)
+
+
+def test_a_tour_home_with_targets_given_up_has_no_regret() -> None:
+    """rock-garden-01019: completed, 0 of 2 targets, 168 m against a 490 m optimum (a
+    regret of -0.66 that says nothing about the tour)."""
+    given_up = raw("G", "rock-garden", seed=7, targets_sampled=0, distance_m=168.0,
+                   optimum_m=490.0, success=False)  # fmt: skip
+    whole = raw("H", "random", seed=8, distance_m=1100.0, optimum_m=1000.0)
+    assert regrets([MissionRecord(**given_up), MissionRecord(**whole)]) == [pytest.approx(0.1)]
+    s = summarize([MissionRecord(**d) for d in (*CAMPAIGN, given_up)])
+    assert s["regret"]["n"] == 4
 
 
 def test_the_per_set_figures_match_the_hand_computed_ones() -> None:
