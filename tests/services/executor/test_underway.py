@@ -110,9 +110,8 @@ def test_gusts_01000_the_open_edge_is_reached_on_the_stretched_timer() -> None:
     out = drive(w, t0, arrival, gusty)
     assert w.phase == "attempting" and w.timer_left_s(arrival) > 0
     stretched = events(out, "timer")
-    assert stretched and all(
-        b.data["limit_s"] >= a.data["limit_s"] + 10.0 for a, b in zip(stretched, stretched[1:])
-    )
+    limits = [e.data["limit_s"] for e in stretched]
+    assert limits and all(b >= a + 10.0 for a, b in zip(limits, limits[1:], strict=False))
     assert NOMINAL_LIMIT + 10.0 <= stretched[-1].data["limit_s"] <= MOST_LIMIT + 1e-6
     out = w.arrived(arrival)
     assert w.edges[0] == "T" and events(out, "edge_open")
