@@ -14,10 +14,12 @@ import shutil
 import sys
 import tempfile
 import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from support.helpers import wait_for
 
 from sim.campaign.raypool import RAY_HINT, RayExecutor, RayMissingError
 from sim.campaign.results import ResultsLog
@@ -43,9 +45,15 @@ def raising_task(root: str, seed: int, scenario_set: str, wcfg, cfg) -> dict:  #
     raise RuntimeError(f"boom {seed}")
 
 
-def blocking_task(seconds: float) -> str:
-    """Holds its worker until Ray interrupts it (or ``seconds`` pass)."""
-    threading.Event().wait(seconds)
+def blocking_task(seconds: float, started: str) -> str:
+    """Says it runs (touches ``started``), then holds its worker until Ray interrupts it
+    (or ``seconds`` pass), in 0.1 s waits as a mission's run loop does: Ray's cancel raises
+    KeyboardInterrupt in the task's thread, which one long wait would only see when it
+    returned (under load the hog started before the cancel and held the CPUs 120 s)."""
+    Path(started).touch()
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        threading.Event().wait(0.1)
     return "not cancelled"
 
 
@@ -126,10 +134,12 @@ def test_a_task_that_raises_ends_the_campaign_loop(local_ray, tmp_path: Path) ->
     assert ray.is_initialized()
 
 
-def test_cancelling_a_future_frees_its_cpus(local_ray) -> None:
+def test_cancelling_a_future_frees_its_cpus(local_ray, tmp_path: Path) -> None:
     ex = RayExecutor("local", cpus_per_task=2)  # the whole instance
+    started = tmp_path / "hog-started"
     with ex:
-        hog = ex.submit(blocking_task, 120.0)
+        hog = ex.submit(blocking_task, 120.0, str(started))
+        assert wait_for(started.exists, 60.0), "the hog did not start"  # running: interrupted
         assert hog.cancel() and hog.cancelled()
         x, pid = ex.submit(echo_task, 7).result(timeout=60)  # runs only once the hog is gone
         assert x == 7 and pid != os.getpid()
