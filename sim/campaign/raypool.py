@@ -209,12 +209,15 @@ class RayExecutor(Executor):
         self._pending.pop(out, None)
         if out.cancelled():  # Ray's own future does not cancel the task: say so to Ray
             try:
-                self._ray.cancel(ref)
+                # force: a running task's worker is killed. Ray's default, a KeyboardInterrupt
+                # in the task, did not always end a task waiting in a loop (the CPUs stayed
+                # held); a mission's stack follows its killed supervisor (PR_SET_PDEATHSIG).
+                self._ray.cancel(ref, force=True)
             except Exception:  # noqa: BLE001 - already finished, or Ray is gone
                 pass
 
     def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
-        """Stop taking tasks; ``cancel_futures`` cancels the pending ones (Ray interrupts
+        """Stop taking tasks; ``cancel_futures`` cancels the pending ones (Ray kills
         a running task); ``wait`` waits for the others; then shuts Ray down if this
         executor started it (which ends what still runs: those futures are cancelled)."""
         with self._lock:

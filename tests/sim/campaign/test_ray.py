@@ -46,10 +46,8 @@ def raising_task(root: str, seed: int, scenario_set: str, wcfg, cfg) -> dict:  #
 
 
 def blocking_task(seconds: float, started: str) -> str:
-    """Says it runs (touches ``started``), then holds its worker until Ray interrupts it
-    (or ``seconds`` pass), in 0.1 s waits as a mission's run loop does: Ray's cancel raises
-    KeyboardInterrupt in the task's thread, which one long wait would only see when it
-    returned (under load the hog started before the cancel and held the CPUs 120 s)."""
+    """Says it runs (touches ``started``), then holds its worker until Ray kills it (or
+    ``seconds`` pass), in 0.1 s waits as a mission's run loop does."""
     Path(started).touch()
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:
@@ -138,10 +136,11 @@ def test_cancelling_a_future_frees_its_cpus(local_ray, tmp_path: Path) -> None:
     ex = RayExecutor("local", cpus_per_task=2)  # the whole instance
     started = tmp_path / "hog-started"
     with ex:
-        hog = ex.submit(blocking_task, 120.0, str(started))
+        hog = ex.submit(blocking_task, 600.0, str(started))
         assert wait_for(started.exists, 60.0), "the hog did not start"  # running: interrupted
         assert hog.cancel() and hog.cancelled()
-        x, pid = ex.submit(echo_task, 7).result(timeout=60)  # runs only once the hog is gone
+        # runs only once the hog is gone (its worker killed; a new one starts: slow when loaded)
+        x, pid = ex.submit(echo_task, 7).result(timeout=120)
         assert x == 7 and pid != os.getpid()
     with pytest.raises(RuntimeError, match="after shutdown"):
         ex.submit(echo_task, 1)
