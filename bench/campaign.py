@@ -1,6 +1,6 @@
 """The autonomy campaign's benchmark (issue 25): JSON on stdout, logs on stderr.
 
-    python bench/campaign.py --quick          # 4 hard-case missions (< 10 min on 2 cores)
+    python bench/campaign.py --quick          # 4 hard-case missions (626 s here on 2 cores)
     python bench/campaign.py                  # the full campaign (150 missions: many hours)
 
 Runs :func:`sim.campaign.runner.run_campaign` into ``out/campaign-quick`` (or
@@ -10,7 +10,7 @@ Runs :func:`sim.campaign.runner.run_campaign` into ``out/campaign-quick`` (or
 rock-garden scenario set runs), ``edge_decisions_correct_rate``, plus ``wall_s``.
 ``--quick`` runs :data:`QUICK`: the two hard cases whose run ends on an early verdict
 (:mod:`sim.campaign.hardcases`: the boat past the rock garden or the log, or its first
-collision), two missions each, so that four missions fit in ten minutes (a random mission
+collision), two missions each, to bring four missions near ten minutes (a random mission
 on the smallest lake the issue allows takes 3.5-5 min: sailing out, sampling and home);
 its ``completed_rate`` is 0 (a mission ended on a verdict is not completed) and its
 ``edge_decisions_correct_rate`` None (no stochastic edge is decided before the verdict).
@@ -31,7 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 QUICK = {"rock-garden": 2, "log": 2}
-"""``--quick``: missions per scenario set (the issue's 4 missions in < 10 minutes)."""
+"""``--quick``: missions per scenario set (the issue asks 4 missions in < 10 minutes)."""
 FULL = {"random": 50, "rock-garden": 20, "log": 20, "weeds": 20, "canopy": 20, "gusts": 20}
 """The full campaign: missions per scenario set (issue 25: >= 50 random + 20 per hard case)."""
 
