@@ -10,7 +10,9 @@ algorithm in plain modules. The runtime adds:
   in ``fn`` is logged and counted, never fatal.
 - the 1 Hz ``health/<service>`` heartbeat: status (ok/degraded/failed),
   message, measured loop rate of the main timer, counters (the service's own
-  plus its subscriptions' received/dropped_bad), latency of the main loop (ms).
+  plus its subscriptions' received/dropped_bad; ``loops`` and ``loop_overruns``, the main
+  timer's calls and those that overran their period: whether the machine keeps up),
+  latency of the main loop (ms).
 - clean shutdown on SIGINT/SIGTERM; logging with service name and time.
 - systemd notification (``common.sdnotify``, when ``$NOTIFY_SOCKET`` is set, as in a
   ``Type=notify`` unit of ``asv systemd install``): ``READY=1`` once started,
@@ -278,6 +280,9 @@ class Service:
             status = "failed" if status == "failed" else "degraded"
             message = f"{waiting}; {message}" if message else waiting
         main = self._main
+        if main is not None:  # whether the machine keeps up with the loop (clock.Rate)
+            counters["loops"] = main.calls
+            counters["loop_overruns"] = main.rate.overruns
         loop_ms = float(main.mean_ms) if main else 0.0
         latency = loop_ms
         if self._latency_ms is not None:  # a service measuring end-to-end latency itself

@@ -46,7 +46,7 @@ from common.messages import (
     VehicleCommand,
 )
 from mission.policy import Policy
-from sim.stack import SimStack
+from sim.stack import SimStack, sim_stack_args
 
 SERVICES = (
     "vehicle",
@@ -224,17 +224,21 @@ def mission_stack(
     sim_args: Sequence[str] = (),
     record_dir: Path | None = None,
 ) -> SimStack:
-    """The :class:`SimStack` a mission runs on: the executor and the webui given
-    ``policy``, the executor's state in ``state_dir`` (the webui's in ``state_dir/webui``),
-    the dashboard on ``dashboard`` with base map ``tiles``; ``camera`` None = on when
-    perception runs; ``sim_args`` for ``asv run sim`` (e.g. ``--trace FILE``); ``record_dir``:
-    the recorder too (``asv run recorder -o record_dir``: the whole bus into MCAP)."""
+    """The :class:`SimStack` a mission runs on: each service with its arguments in the
+    simulator stack file (``common/stacks/sim.toml``: perception's backend), the executor
+    and the webui given ``policy``, the executor's state in ``state_dir`` (the webui's in
+    ``state_dir/webui``), the dashboard on ``dashboard`` with base map ``tiles``;
+    ``camera`` None = on when perception runs; ``sim_args`` for ``asv run sim`` (e.g.
+    ``--trace FILE``); ``record_dir``: the recorder too (``asv run recorder -o
+    record_dir``: the whole bus into MCAP)."""
     cam = any(s in CAMERA_USERS for s in services) if camera is None else camera
-    args: dict[str, list[str]] = {
-        "executor": ["--policy", str(policy), "--state-dir", str(state_dir)],
-        "webui": ["--policy", str(policy), "--state-dir", str(state_dir / "webui")],
-        "sim": list(sim_args),
-    }
+    args = sim_stack_args()  # the simulator stack's own (perception's backend)
+    for name, more in (
+        ("executor", ["--policy", str(policy), "--state-dir", str(state_dir)]),
+        ("webui", ["--policy", str(policy), "--state-dir", str(state_dir / "webui")]),
+        ("sim", list(sim_args)),
+    ):
+        args[name] = args.get(name, []) + more
     if dashboard:
         args["webui"] += ["--listen", dashboard]
     if tiles:

@@ -22,9 +22,17 @@ from pathlib import Path
 
 from common.bus import Bus
 from common.config import ConfigError
-from common.supervisor import ProcessSpec, RunningStack, Stack, StackSection
+from common.supervisor import ProcessSpec, RunningStack, Stack, StackSection, load_stack
 
 PORTS = ("router", "mavlink", "ping360", "ping1d", "webui")
+SIM_STACK = Path(__file__).resolve().parents[1] / "common" / "stacks" / "sim.toml"
+"""The bundled simulator stack (``asv up --sim``): which services, with which arguments."""
+
+
+def sim_stack_args(path: Path = SIM_STACK) -> dict[str, list[str]]:
+    """The arguments each service of the simulator stack file runs with (its ``run`` name
+    -> ``args``; only those that have some), e.g. perception's ``--backend onnx``."""
+    return {p.run: list(p.args) for p in load_stack(path).process if p.run and p.args}
 
 
 def free_port() -> int:
@@ -82,13 +90,13 @@ class SimStack:
     @classmethod
     def like(cls, stack: Stack, camera: bool = True) -> SimStack:
         """A SimStack with the processes of a simulator stack file (``common/stacks/
-        sim.toml``) but free ports and a random vehicle id. Processes must be plain
-        ``run = NAME`` entries without config files or arguments."""
+        sim.toml``), their arguments included, but free ports and a random vehicle id.
+        Processes must be ``run = NAME`` entries without config files."""
         names = []
         for p in stack.process:
-            if not p.run or p.config or p.args:
+            if not p.run or p.config:
                 raise ConfigError(
-                    f"process {p.name!r}: only run = NAME entries without config or args "
+                    f"process {p.name!r}: only run = NAME entries without a config file "
                     "can be moved to free ports"
                 )
             if p.run != "sim":
@@ -102,6 +110,7 @@ class SimStack:
             camera=camera,
             env=stack.env,
             description=stack.stack.description,
+            args={p.run: list(p.args) for p in stack.process if p.args},
         )
 
     def _configs(self, base: Path) -> dict[str, str]:

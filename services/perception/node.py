@@ -12,6 +12,8 @@ order; ``model_path`` an ``.onnx`` export); ``model_path = ""`` is the committed
 (for onnx: exported on first use into ``$XDG_CACHE_HOME/asv-nav/onnx``, keyed by their
 sha256). Another backend name is refused at config load (exit 2); a missing or mismatched
 model file, or onnx without onnxruntime, when the node starts (exit 1), naming the file.
+Either runs on ``threads`` (1) intra-op threads; the Jetson's and the simulator's stacks
+run onnx (``common/stacks/jetson.toml``, ``sim.toml``).
 
 Subscribes ``camera/left`` (JPEG + intrinsics) and ``camera/depth`` (float16 m aligned to
 the left image, NaN = none), both sensor QoS / latest-only. At ``rate_hz`` (5) the step
@@ -57,7 +59,7 @@ import numpy as np
 
 from common import clock, vehicle
 from common.bus import Bus
-from common.config import ConfigError
+from common.config import ConfigError, require_positive
 from common.messages import CameraImage, DepthImage, Waterline
 from common.service import Service, ServiceConfig, run_service, service_argparser
 from services.perception.pairing import FRESH, NOTHING, SEEN, WAIT, FramePairer
@@ -103,6 +105,11 @@ class PerceptionConfig(ServiceConfig):
     model_path: str = ""
     """The model: a .pt weights file (torch) or an .onnx export (onnx); "" = the default
     (weights/ewasr-heron.pt; for onnx its export, cached on first use)."""
+    threads: int = 1
+    """The segmentation's intra-op threads. 1 costs the least CPU a frame, what a 2-core
+    computer running the whole stack is short of (onnx on the CPU: 19 ms of CPU a frame
+    at 1 thread, 21 ms at 2 for 10 ms of latency; torch 29 ms at either:
+    ``python bench/perception_seg.py``); more for less latency on a bigger computer."""
     waterline: WaterlineConfig = field(default_factory=WaterlineConfig)
     projection: ProjectionConfig = field(default_factory=ProjectionConfig)
 
@@ -111,6 +118,7 @@ class PerceptionConfig(ServiceConfig):
             raise ConfigError(
                 f"backend must be one of {', '.join(map(repr, BACKENDS))}, got {self.backend!r}"
             )
+        require_positive(self, ("threads",))
         camera_pose(self.vehicle_description)  # refuse a bad description at load (exit 2)
         if not 0 <= self.depth_wait_s < self.stale_s:
             raise ConfigError(
@@ -118,10 +126,11 @@ class PerceptionConfig(ServiceConfig):
             )
 
 
-def load_segmenter(path: str = "", backend: str = "torch") -> SegmenterLike:
+def load_segmenter(path: str = "", backend: str = "torch", threads: int = 1) -> SegmenterLike:
     """The real model of ``backend`` ("torch": ``Segmenter.load``; "onnx":
-    ``OnnxSegmenter.load``) from ``path`` ("" = the default); ConfigError naming the
-    backend and the file when it is unavailable or unusable."""
+    ``OnnxSegmenter.load``) from ``path`` ("" = the default) on ``threads`` intra-op
+    threads; ConfigError naming the backend and the file when it is unavailable or
+    unusable."""
     try:
         if backend == "onnx":
             from services.perception.onnx_backend import OnnxSegmenter as Seg
@@ -130,7 +139,7 @@ def load_segmenter(path: str = "", backend: str = "torch") -> SegmenterLike:
     except ImportError as e:
         raise ConfigError(f"segmentation backend {backend} unavailable: {e}") from e
     try:
-        return Seg.load(path) if path else Seg.load()
+        return Seg.load(path, threads=threads) if path else Seg.load(threads=threads)
     except (OSError, RuntimeError, ValueError) as e:  # WeightsError is a RuntimeError
         raise ConfigError(f"segmentation model unusable ({backend} backend): {e}") from e
 
@@ -164,7 +173,7 @@ class PerceptionNode(Service):
         segmenter = (
             self._segmenter_arg
             if self._segmenter_arg is not None
-            else load_segmenter(cfg.model_path, cfg.backend)
+            else load_segmenter(cfg.model_path, cfg.backend, cfg.threads)
         )
         self.backend_text = describe_backend(cfg.backend, segmenter)
         self.counters[f"backend_{cfg.backend}"] = 1

@@ -76,7 +76,9 @@ class MissionRecord:
     executor decided; ``edges_truth``: id -> ``T``/``U`` as drawn. ``stopped``: why the run
     was ended before the mission's end (a stall, the wall-clock cap, or a hard case's
     ``"verdict: ..."``, ``sim.campaign.hardcases``), None when it ended by itself; optional
-    in a line (older records lack it)."""
+    in a line (older records lack it), as are ``time_scale`` (clock s per wall s the mission
+    ran at) and ``loop_overruns`` (service -> the fraction of its main loop's iterations that
+    overran their period, from its last health: whether the machine kept up)."""
 
     mission_id: str
     seed: int
@@ -102,6 +104,8 @@ class MissionRecord:
     report_dir: str
     track_png: str | None
     stopped: str | None = None
+    time_scale: float | None = None
+    loop_overruns: dict[str, float] | None = None
     v: int = field(default=SCHEMA_VERSION)
 
     def to_dict(self) -> dict[str, Any]:
@@ -117,7 +121,7 @@ class MissionRecord:
 
 
 FIELDS = tuple(f.name for f in fields(MissionRecord))
-OPTIONAL = {"v": SCHEMA_VERSION, "stopped": None}
+OPTIONAL = {"v": SCHEMA_VERSION, "stopped": None, "time_scale": None, "loop_overruns": None}
 """Fields a line may leave out, and their values then."""
 _COUNTS = (
     "targets_sampled",
@@ -132,6 +136,10 @@ _FLOATS = ("distance_m", "expected_cost_m", "optimum_m", "planner_infeasible_s",
 
 def _is_int(x: Any) -> bool:
     return isinstance(x, int) and not isinstance(x, bool)
+
+
+def _is_number(x: Any) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
 
 
 def _relative(name: str, x: Any, optional: bool) -> None:
@@ -174,6 +182,18 @@ def validate(d: Any) -> dict[str, Any]:
     out["v"] = v
     if out["stopped"] is not None and not isinstance(out["stopped"], str):
         raise RecordError("stopped: expected a string or null")
+    scale = out["time_scale"]
+    if scale is not None:
+        if not _is_number(scale) or not scale > 0:
+            raise RecordError("time_scale: expected a finite number > 0 or null")
+        out["time_scale"] = float(scale)
+    overruns = out["loop_overruns"]
+    if overruns is not None:
+        if not isinstance(overruns, Mapping) or not all(
+            isinstance(k, str) and _is_number(x) and 0 <= x <= 1 for k, x in overruns.items()
+        ):
+            raise RecordError("loop_overruns: expected an object of service -> 0..1 or null")
+        out["loop_overruns"] = {k: float(x) for k, x in overruns.items()}
     for k in ("mission_id", "scenario_set"):
         if not isinstance(d[k], str) or not d[k]:
             raise RecordError(f"{k}: expected a non-empty string")
@@ -194,7 +214,7 @@ def validate(d: Any) -> dict[str, Any]:
             raise RecordError(f"{k}: expected a non-negative integer")
     for k in _FLOATS:
         x = d[k]
-        if not isinstance(x, int | float) or isinstance(x, bool) or not math.isfinite(x):
+        if not _is_number(x):
             raise RecordError(f"{k}: expected a finite number")
         out[k] = float(x)
     reasons = d["intervention_reasons"]

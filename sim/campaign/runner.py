@@ -40,7 +40,7 @@ import os
 import sys
 import time
 import traceback
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -141,6 +141,18 @@ def stop_rule(spec: MissionSpec, stall: StallRule) -> Callable[[MissionWatch], s
     return stop
 
 
+def overrun_rates(health: Mapping[str, Health]) -> dict[str, float]:
+    """Service -> the fraction of its main loop's iterations that overran their period
+    (its health counters ``loop_overruns`` / ``loops``, ``common.service``), for the services
+    whose latest health has them: near 0 while the machine keeps up with the time scale."""
+    out = {}
+    for name, h in sorted(health.items()):
+        loops = h.counters.get("loops", 0)
+        if loops > 0 and "loop_overruns" in h.counters:
+            out[name] = round(min(1.0, h.counters["loop_overruns"] / loops), 4)
+    return out
+
+
 def run_one(spec: MissionSpec, root: Path, cfg: RunConfig) -> MissionRecord:
     """Run the drawn mission ``spec`` (its files under ``root / "missions" / id``) and
     return its record (module docstring). Raises what the stack raises when it cannot
@@ -148,6 +160,12 @@ def run_one(spec: MissionSpec, root: Path, cfg: RunConfig) -> MissionRecord:
     run_dir = spec.dir / "run"
     stall = StallRule(cfg.stall_s, cfg.stall_radius_m)
     infeasible = InfeasibleClock()
+    watches: list[MissionWatch] = []
+
+    def setup(w: MissionWatch) -> None:
+        watches.append(w)
+        w.bus.subscribe("health/planner", infeasible, msg_type=Health)
+
     log_path = spec.dir / "run.log"
     t0 = time.monotonic()
     with log_path.open("a", encoding="utf-8") as out:
@@ -162,9 +180,7 @@ def run_one(spec: MissionSpec, root: Path, cfg: RunConfig) -> MissionRecord:
                 progress_s=cfg.progress_s,
                 out=out,
                 stop=stop_rule(spec, stall),
-                watch_setup=lambda w: w.bus.subscribe(
-                    "health/planner", infeasible, msg_type=Health
-                ),
+                watch_setup=setup,
             )
             report, stopped = res.report, res.stopped
         except MissionRunError as e:
@@ -213,7 +229,16 @@ def run_one(spec: MissionSpec, root: Path, cfg: RunConfig) -> MissionRecord:
         report_dir=os.path.relpath(run_dir, root),
         track_png=os.path.relpath(png, root) if png.is_file() else None,
         stopped=stopped,
+        time_scale=cfg.time_scale,
+        loop_overruns=_overruns(watches),
     )
+
+
+def _overruns(watches: list[MissionWatch]) -> dict[str, float] | None:
+    if not watches:
+        return None
+    with watches[0].lock:
+        return overrun_rates(dict(watches[0].health))
 
 
 def _count(v: object) -> int:

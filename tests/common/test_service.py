@@ -127,6 +127,34 @@ def test_timer_exceptions_are_counted_and_survived(memory_bus: Bus) -> None:
     assert node.n == n, "timer kept running after stop"
 
 
+class Slow(Service):
+    """A 20 Hz loop whose every call works 120 ms: each iteration overruns its 50 ms."""
+
+    name = "slow"
+
+    def setup(self) -> None:
+        self.timer(20.0, lambda: threading.Event().wait(0.12))
+
+
+def test_health_counts_the_main_loops_overruns(memory_bus: Bus) -> None:
+    """``loops`` and ``loop_overruns``: a loop slower than its period overruns every time
+    (a busier machine only makes it slower); a fast one is counted without overruns that
+    it did not have (it cannot overrun more often than it ran)."""
+    slow, echo = Slow(memory_bus), Echo(memory_bus)
+    slow.start()
+    echo.start()
+    try:
+        assert wait_for(lambda: slow.health().counters["loops"] >= 4, timeout=10)
+        c = slow.health().counters
+        assert c["loop_overruns"] >= c["loops"] - 1 >= 3
+        assert wait_for(lambda: echo.health().counters["loops"] >= 4, timeout=10)
+        e = echo.health().counters
+        assert 0 <= e["loop_overruns"] <= e["loops"]
+    finally:
+        slow.stop()
+        echo.stop()
+
+
 def test_stop_is_idempotent_and_unsubscribes(memory_bus: Bus) -> None:
     before = set(threading.enumerate())
     node = Echo(memory_bus)

@@ -12,7 +12,9 @@ from support.helpers import run_asv, wait_for
 
 from common.bus import Bus
 from common.messages import ExecutorState, Health, SimTruth
+from common.supervisor import load_stack
 from sim.mission import SERVICES, MissionWatch, mission_stack
+from sim.stack import SimStack, sim_stack_args
 
 
 def test_mission_run_refuses_bad_input_before_starting_anything(tmp_path: Path) -> None:
@@ -78,3 +80,26 @@ def test_recording_adds_the_recorder_writing_into_the_given_folder(tmp_path: Pat
     assert st.services == (*SERVICES, "recorder")
     spec = {p.name: p for p in st.stack(tmp_path).process}["recorder"]
     assert spec.run == "recorder" and spec.args == ["-o", str((tmp_path / "log").resolve())]
+
+
+def test_a_mission_runs_perception_as_the_simulator_stack_file_says(tmp_path: Path) -> None:
+    """The mission's services take their arguments from common/stacks/sim.toml (perception
+    on the onnx backend, as on the Jetson), the mission's own ones added."""
+    policy = write_policy(tmp_path / "p.policy.json", tiny())
+    procs = {p.name: p for p in mission_stack(policy, tmp_path / "state").stack(tmp_path).process}
+    assert procs["perception"].args == ["--backend", "onnx"]
+    assert procs["executor"].args[:2] == ["--policy", str(policy)]
+    file_args = sim_stack_args()
+    assert file_args["perception"] == ["--backend", "onnx"]
+    # Another stack file's arguments are what that file says, no more.
+    other = tmp_path / "other.toml"
+    other.write_text(
+        '[stack]\nvehicle = "heron"\n'
+        '[[process]]\nname = "sim"\nrun = "sim"\n'
+        '[[process]]\nname = "p"\nrun = "perception"\nargs = ["--backend", "torch"]\n'
+        '[[process]]\nname = "c"\nrun = "controller"\n'
+    )
+    assert sim_stack_args(other) == {"perception": ["--backend", "torch"]}
+    like = SimStack.like(load_stack(other))
+    assert like.args == {"perception": ["--backend", "torch"]}
+    assert like.services == ("perception", "controller")

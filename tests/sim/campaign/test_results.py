@@ -47,6 +47,8 @@ FIELDS = [
     "report_dir",
     "track_png",
     "stopped",
+    "time_scale",
+    "loop_overruns",
     "v",
 ]
 
@@ -78,6 +80,8 @@ def raw(mission_id: str = "m1", **over: Any) -> dict[str, Any]:
         "report_dir": f"missions/{mission_id}",
         "track_png": f"missions/{mission_id}/report.png",
         "stopped": None,
+        "time_scale": 2.0,
+        "loop_overruns": {"sim": 0.01, "controller": 0.0},
         "v": 1,
     }
     d.update(over)
@@ -106,6 +110,19 @@ def test_the_record_has_exactly_the_fields_of_the_contract() -> None:
     assert verdict.stopped == "verdict: passed the rock garden"
     with pytest.raises(RecordError, match="stopped"):
         MissionRecord.from_dict({**d, "stopped": 3})
+    # Nor "time_scale" and "loop_overruns" (before the machine's keeping up was recorded).
+    del d["time_scale"], d["loop_overruns"]
+    old = MissionRecord.from_dict(d)
+    assert old.time_scale is None and old.loop_overruns is None
+    for bad in ({"time_scale": 0}, {"time_scale": "2"}, {"time_scale": math.inf}):
+        with pytest.raises(RecordError, match="time_scale"):
+            MissionRecord.from_dict({**d, **bad})
+    for bad_o in ({"sim": 1.5}, {"sim": -0.1}, {"sim": "x"}, ["sim"]):
+        with pytest.raises(RecordError, match="loop_overruns"):
+            MissionRecord.from_dict({**d, "loop_overruns": bad_o})
+    assert MissionRecord.from_dict({**d, "loop_overruns": {"sim": 1}}).loop_overruns == {
+        "sim": 1.0
+    }
 
 
 def test_append_writes_one_json_line_per_record_and_reads_them_back(tmp_path: Path) -> None:

@@ -16,6 +16,7 @@ from sim.campaign.runner import (
     StallRule,
     error_record,
     mission_ids,
+    overrun_rates,
     run_campaign,
 )
 
@@ -32,6 +33,22 @@ class FakeWatch:
         state = ExecutorState(policy_node=0, phase=phase, visited=[], edges=[],
                               timer_left_s=0.0, last_event="", stamp=t)  # fmt: skip
         self.states.append((1, state))
+
+
+def health(**counters: int) -> Health:
+    return Health(status="ok", message="", loop_hz=5.0, counters=counters, latency_ms=1.0)
+
+
+def test_overrun_rates_are_each_services_overruns_per_loop() -> None:
+    rates = overrun_rates(
+        {
+            "sim": health(loops=1000, loop_overruns=25),
+            "controller": health(loops=400, loop_overruns=0),
+            "old": health(frames=3),  # a service without the counters: left out
+            "new": health(loops=0, loop_overruns=0),  # no loop ran yet: left out
+        }
+    )
+    assert rates == {"controller": 0.0, "sim": 0.025}
 
 
 def test_a_boat_that_stays_put_while_moving_is_stalled() -> None:
