@@ -11,7 +11,8 @@ algorithm in plain modules. The runtime adds:
 - the 1 Hz ``health/<service>`` heartbeat: status (ok/degraded/failed),
   message, measured loop rate of the main timer, counters (the service's own
   plus its subscriptions' received/dropped_bad; ``loops`` and ``loop_overruns``, the main
-  timer's calls and those that overran their period: whether the machine keeps up),
+  timer's calls and those that overran their period: whether the machine keeps up; not
+  for a loop whose work paces it, ``timer(..., hz_is_limit=True)``),
   latency of the main loop (ms).
 - clean shutdown on SIGINT/SIGTERM; logging with service name and time.
 - systemd notification (``common.sdnotify``, when ``$NOTIFY_SOCKET`` is set, as in a
@@ -85,6 +86,7 @@ class Timer:
         self.fn = fn
         self.service = service
         self.calls = 0
+        self.hz_is_limit = False
         self.errors = 0
         self.last_ms = 0.0
         self.mean_ms = 0.0
@@ -244,9 +246,20 @@ class Service:
         self._subs.append(sub)
         return sub
 
-    def timer(self, hz: float, fn: Callable[[], None], name: str = "", main: bool = False) -> Timer:
-        """A timer at ``hz`` clock-Hz; the first (or ``main=True``) one is reported in health."""
+    def timer(
+        self,
+        hz: float,
+        fn: Callable[[], None],
+        name: str = "",
+        main: bool = False,
+        hz_is_limit: bool = False,
+    ) -> Timer:
+        """A timer at ``hz`` clock-Hz; the first (or ``main=True``) one is reported in health.
+        ``hz_is_limit``: ``hz`` only bounds a loop that its work paces (e.g. a device's
+        replies), so its overruns are no sign of a machine falling behind and health leaves
+        ``loop_overruns`` out."""
         t = Timer(name or getattr(fn, "__name__", "timer"), hz, fn, self)
+        t.hz_is_limit = hz_is_limit
         self._timers.append(t)
         if main or self._main is None:
             self._main = t
@@ -282,7 +295,8 @@ class Service:
         main = self._main
         if main is not None:  # whether the machine keeps up with the loop (clock.Rate)
             counters["loops"] = main.calls
-            counters["loop_overruns"] = main.rate.overruns
+            if not main.hz_is_limit:
+                counters["loop_overruns"] = main.rate.overruns
         loop_ms = float(main.mean_ms) if main else 0.0
         latency = loop_ms
         if self._latency_ms is not None:  # a service measuring end-to-end latency itself

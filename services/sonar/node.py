@@ -211,7 +211,7 @@ class SonarNode(Service):
             for k in ("timeouts", "nacks", "bad", "malformed", "stale", "errors", "reconnects"):
                 self.counters[f"{dev}_{k}"] = 0
         self.subscribe(Odom.TOPIC, self._on_odom)
-        self.timer(cfg.max_ping_hz, self._ping_tick, name="ping", main=True)
+        self.timer(cfg.max_ping_hz, self._ping_tick, name="ping", main=True, hz_is_limit=True)
         if self.p1d is not None:
             self.timer(cfg.depth_hz, self.depth_once, name="depth")
         self.set_status("ok", f"connecting to the Ping360 at {self.p360.url}")

@@ -107,6 +107,9 @@ PAPER = {
 garden 7 times of 10 (3 trapped or collided)."""
 ROCK_GARDEN_TARGET = 0.95
 """Issue 25's target for ``rock_garden_success``."""
+KEPT_UP_MAX = 0.05
+"""A mission kept up with its time scale when no service's main loop overran its period in
+more than this fraction of its iterations (the record's ``loop_overruns``)."""
 
 
 class Refused(Exception):
@@ -164,6 +167,26 @@ def _figures(records: Sequence[MissionRecord]) -> dict[str, Any]:
     }
 
 
+def keeping_up(records: Sequence[MissionRecord]) -> dict[str, Any]:
+    """Whether the machine kept up, over the finished records that measured it
+    (``loop_overruns``): ``measured`` (how many), ``time_scales`` (the distinct ones),
+    ``behind`` (mission ids whose busiest loop overran more than :data:`KEPT_UP_MAX`),
+    ``worst``: {``mission_id``, ``service``, ``rate``} of the highest rate (None: none)."""
+    fin = [r for r in records if r.status == "finished" and r.loop_overruns is not None]
+    worst: dict[str, Any] | None = None
+    behind = []
+    for r in fin:
+        busiest = max(r.loop_overruns.items(), key=lambda kv: kv[1], default=None)  # type: ignore[union-attr]
+        if busiest is None:
+            continue
+        if busiest[1] > KEPT_UP_MAX:
+            behind.append(r.mission_id)
+        if worst is None or busiest[1] > worst["rate"]:
+            worst = {"mission_id": r.mission_id, "service": busiest[0], "rate": busiest[1]}
+    scales = sorted({r.time_scale for r in fin if r.time_scale is not None})
+    return {"measured": len(fin), "time_scales": scales, "behind": behind, "worst": worst}
+
+
 def summarize(records: Sequence[MissionRecord]) -> dict[str, Any]:
     """The campaign's figures (module docstring) of ``records`` (one per mission, as
     :meth:`ResultsLog.records` gives them). The bench's keys ``missions``,
@@ -183,6 +206,7 @@ def summarize(records: Sequence[MissionRecord]) -> dict[str, Any]:
         if r.status == "finished":
             reasons.update(r.intervention_reasons)
     out["intervention_reasons"] = dict(sorted(reasons.items()))
+    out["keeping_up"] = keeping_up(records)
     names = sorted({r.scenario_set for r in records})
     out["scenario_sets"] = {s: _figures([r for r in records if r.scenario_set == s]) for s in names}
     out["paper"] = dict(PAPER)
@@ -311,6 +335,7 @@ def markdown(
             + ", ".join(f"{why} ({n})" for why, n in s["intervention_reasons"].items()),
             "",
         ]
+    lines += _keeping_up_lines(s["keeping_up"])
     unexplained = [r.mission_id for r, *_ in failures if r.mission_id not in explained]
     lines += [f"## Failures ({len(failures)})", ""]
     if failures:
@@ -344,6 +369,32 @@ def markdown(
         "",
     ]
     return "\n".join(lines)
+
+
+def _keeping_up_lines(k: dict[str, Any]) -> list[str]:
+    """The report's "Keeping up" paragraph (nothing when no record measured it)."""
+    if not k["measured"]:
+        return []
+    scales = ", ".join(f"{x:g}x" for x in k["time_scales"]) or "unrecorded"
+    w = k["worst"]
+    worst = (
+        f"the busiest loop: {w['service']} in `{w['mission_id']}`, {100 * w['rate']:.1f} % of "
+        "its iterations overran"
+        if w
+        else "no loop measured"
+    )
+    behind = (
+        f"behind (> {100 * KEPT_UP_MAX:g} % overruns): " + ", ".join(f"`{i}`" for i in k["behind"])
+        if k["behind"]
+        else f"none behind (> {100 * KEPT_UP_MAX:g} % overruns)"
+    )
+    return [
+        "## Keeping up",
+        "",
+        f"{k['measured']} mission(s) measured their services' main loops (time scale "
+        f"{scales}); {worst}; {behind}.",
+        "",
+    ]
 
 
 # --------------------------------------------------------------------------- plots

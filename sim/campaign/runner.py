@@ -60,7 +60,9 @@ class RunConfig:
     named wall."""
 
     time_scale: float = 2.0
-    """Clock s per wall s: what the whole stack keeps up with on 2 cores."""
+    """Clock s per wall s: what the whole stack keeps up with on 2 cores (the log missions
+    of seed 1 at 2x: every loop overran in < 3 % of its iterations; at 3x the simulator's,
+    perception's and the planner's in 9-24 %, and one of the two collided)."""
     stall_s: float = 180.0
     """No progress (the boat within ``stall_radius_m``) for this long, not sampling: an
     intervention ("stalled"); the mission ends there."""

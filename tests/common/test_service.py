@@ -131,9 +131,17 @@ class Slow(Service):
     """A 20 Hz loop whose every call works 120 ms: each iteration overruns its 50 ms."""
 
     name = "slow"
+    limit = False
 
     def setup(self) -> None:
-        self.timer(20.0, lambda: threading.Event().wait(0.12))
+        self.timer(20.0, lambda: threading.Event().wait(0.12), hz_is_limit=self.limit)
+
+
+class Paced(Slow):
+    """The same loop, its 20 Hz only a bound (its work paces it, as the sonar's device)."""
+
+    name = "paced"
+    limit = True
 
 
 def test_health_counts_the_main_loops_overruns(memory_bus: Bus) -> None:
@@ -153,6 +161,13 @@ def test_health_counts_the_main_loops_overruns(memory_bus: Bus) -> None:
     finally:
         slow.stop()
         echo.stop()
+    paced = Paced(memory_bus)
+    paced.start()
+    try:
+        assert wait_for(lambda: paced.health().counters["loops"] >= 2, timeout=10)
+        assert "loop_overruns" not in paced.health().counters
+    finally:
+        paced.stop()
 
 
 def test_stop_is_idempotent_and_unsubscribes(memory_bus: Bus) -> None:

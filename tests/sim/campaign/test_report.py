@@ -12,7 +12,15 @@ from typing import Any
 
 import pytest
 
-from sim.campaign.report import failure_reasons, main, regrets, summarize, write_report
+from sim.campaign.report import (
+    failure_reasons,
+    keeping_up,
+    main,
+    markdown,
+    regrets,
+    summarize,
+    write_report,
+)
 from sim.campaign.results import RESULTS_FILE, MissionRecord, score_edges
 
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -115,6 +123,30 @@ def test_the_bench_keys_match_the_hand_computed_figures() -> None:
     }
     assert s["paper"]["rock_garden_success"] == 0.70
     assert s["paper"]["interventions_per_mission"] == pytest.approx(2 / 7)
+
+
+def test_keeping_up_names_the_missions_whose_busiest_loop_fell_behind() -> None:
+    recs = [MissionRecord(**d) for d in CAMPAIGN]  # older records: not measured
+    assert keeping_up(recs) == {"measured": 0, "time_scales": [], "behind": [], "worst": None}
+    assert "## Keeping up" not in markdown(summarize(recs), [])
+    recs += [
+        MissionRecord(**raw("G", "log", time_scale=2.0,
+                            loop_overruns={"sim": 0.003, "planner": 0.02})),
+        MissionRecord(**raw("H", "log", time_scale=3.0,
+                            loop_overruns={"sim": 0.18, "perception": 0.13})),
+        MissionRecord(**raw("I", "log", time_scale=3.0, loop_overruns={"sim": 0.06})),
+        MissionRecord(**raw("J", "log", status="error", error="x", time_scale=3.0,
+                            loop_overruns={"sim": 0.9})),  # an error record: not counted
+    ]  # fmt: skip
+    k = keeping_up(recs)
+    assert k == {
+        "measured": 3,
+        "time_scales": [2.0, 3.0],
+        "behind": ["H", "I"],
+        "worst": {"mission_id": "H", "service": "sim", "rate": 0.18},
+    }
+    text = markdown(summarize(recs), [])
+    assert "## Keeping up" in text and "sim in `H`, 18.0 %" in text and "`H`, `I`" in text
 
 
 def test_a_tour_home_with_targets_given_up_has_no_regret() -> None:

@@ -120,9 +120,7 @@ def test_the_record_has_exactly_the_fields_of_the_contract() -> None:
     for bad_o in ({"sim": 1.5}, {"sim": -0.1}, {"sim": "x"}, ["sim"]):
         with pytest.raises(RecordError, match="loop_overruns"):
             MissionRecord.from_dict({**d, "loop_overruns": bad_o})
-    assert MissionRecord.from_dict({**d, "loop_overruns": {"sim": 1}}).loop_overruns == {
-        "sim": 1.0
-    }
+    assert MissionRecord.from_dict({**d, "loop_overruns": {"sim": 1}}).loop_overruns == {"sim": 1.0}
 
 
 def test_append_writes_one_json_line_per_record_and_reads_them_back(tmp_path: Path) -> None:
