@@ -12,7 +12,8 @@ algorithm in plain modules. The runtime adds:
   message, measured loop rate of the main timer, counters (the service's own
   plus its subscriptions' received/dropped_bad; ``loops`` and ``loop_overruns``, the main
   timer's calls and those that overran their period: whether the machine keeps up; not
-  for a loop whose work paces it, ``timer(..., hz_is_limit=True)``),
+  for a loop whose work paces it, ``timer(..., hz_is_limit=True)``: the sonar's, the
+  planner's),
   latency of the main loop (ms).
 - clean shutdown on SIGINT/SIGTERM; logging with service name and time.
 - systemd notification (``common.sdnotify``, when ``$NOTIFY_SOCKET`` is set, as in a

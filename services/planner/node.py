@@ -127,7 +127,9 @@ class PlannerNode(Service):
         self.subscribe(OccupancyGrid.TOPIC, self._on_grid)
         self.subscribe(Odom.TOPIC, self._on_odom)
         self.serve(ReplanRequest.TOPIC, self._on_replan)
-        self.timer(cfg.rate_hz, self._tick, name="plan", main=True)
+        # A step that searches runs as long as its search (up to infeasible_after_s and the
+        # solver's improvement time): its work paces the loop when it plans.
+        self.timer(cfg.rate_hz, self._tick, name="plan", main=True, hz_is_limit=True)
         self.timer(cfg.publish_hz, self._republish, name="publish")
 
     # -- inputs ------------------------------------------------------------------------
