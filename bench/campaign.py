@@ -1,6 +1,6 @@
 """The autonomy campaign's benchmark (issue 25): JSON on stdout, logs on stderr.
 
-    python bench/campaign.py --quick          # 4 hard-case missions (626 s here on 2 cores)
+    python bench/campaign.py --quick          # 4 hard-case missions (482 s here on 2 cores)
     python bench/campaign.py                  # the full campaign (150 missions: many hours)
 
 Runs :func:`sim.campaign.runner.run_campaign` into ``out/campaign-quick`` (or
@@ -10,8 +10,10 @@ Runs :func:`sim.campaign.runner.run_campaign` into ``out/campaign-quick`` (or
 rock-garden scenario set runs), ``edge_decisions_correct_rate``, plus ``wall_s``.
 ``--quick`` runs :data:`QUICK`: the two hard cases whose run ends on an early verdict
 (:mod:`sim.campaign.hardcases`: the boat past the rock garden or the log, or its first
-collision), two missions each, to bring four missions near ten minutes (a random mission
-on the smallest lake the issue allows takes 3.5-5 min: sailing out, sampling and home);
+collision), two missions each, to keep four missions under ten minutes (a random mission
+on the smallest lake the issue allows takes 3.5-5 min: sailing out, sampling and home;
+these four took 50-230 s each, 482 s in all on 6ea1127, the time varying with where and
+how each run ends);
 its ``completed_rate`` is 0 (a mission ended on a verdict is not completed) and its
 ``edge_decisions_correct_rate`` None (no stochastic edge is decided before the verdict).
 The full run draws :data:`FULL` missions per scenario set (``random`` and the hard cases)

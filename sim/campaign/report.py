@@ -176,7 +176,7 @@ def keeping_up(records: Sequence[MissionRecord]) -> dict[str, Any]:
     worst: dict[str, Any] | None = None
     behind = []
     for r in fin:
-        busiest = max(r.loop_overruns.items(), key=lambda kv: kv[1], default=None)  # type: ignore[union-attr]
+        busiest = max((r.loop_overruns or {}).items(), key=lambda kv: kv[1], default=None)
         if busiest is None:
             continue
         if busiest[1] > KEPT_UP_MAX:
