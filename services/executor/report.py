@@ -93,8 +93,9 @@ from typing import Any
 
 import numpy as np
 
-from common.fileio import atomic_target, atomic_write_json, atomic_write_text, read_if_exists
+from common.fileio import atomic_write_json, atomic_write_text, read_if_exists
 from common.mbtiles import MBTiles
+from common.plotting import pyplot, save_png
 from common.tilemap import TileMapError, draw_base_map
 from mission.evaluate import initial_info, privileged_cost
 from mission.graph import MissionGraph
@@ -683,16 +684,6 @@ def markdown(report: Mapping[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def _pyplot() -> Any:
-    """``matplotlib.pyplot`` on the Agg backend (no display needed), imported when needed."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 TARGET_RED, OPEN_GREEN, BLOCKED_RED, TRACK_BLUE = TARGET_COLOUR, "#2ca02c", "#d62728", "#1f3fbf"
 
 
@@ -719,7 +710,7 @@ def figure(
     track (when recorded) in blue. With ``tiles`` (an MBTiles file, path or open) and a graph
     with xy and an ``origin``, the base map of the figure's box is drawn underneath
     (:func:`common.tilemap.tile_mosaic`); tiles that cannot be used are logged and left out."""
-    plt = _pyplot()
+    plt = pyplot()
     from matplotlib.lines import Line2D
 
     g = rec.original.graph
@@ -870,12 +861,5 @@ def write_report(
     atomic_write_json(out["json"], report)
     atomic_write_text(out["md"], markdown(report))
     if png:
-        plt = _pyplot()
-        fig = figure(rec, report, tiles)
-        try:
-            with atomic_target(d / REPORT_PNG, suffix=".png") as tmp:
-                fig.savefig(tmp, dpi=DPI, format="png")
-        finally:
-            plt.close(fig)
-        out["png"] = d / REPORT_PNG
+        out["png"] = save_png(figure(rec, report, tiles), d / REPORT_PNG, DPI)
     return out

@@ -42,6 +42,7 @@ from typing import Any
 
 from common.cli import parse_or_usage
 from common.fileio import NotRegularFileError, atomic_target, atomic_write_text, check_target
+from common.plotting import save_png
 from services.recorder import foxglove, summary, track
 from services.recorder.mcapfile import McapFormatError, info, iter_records
 
@@ -185,13 +186,7 @@ def cmd_track(args: argparse.Namespace) -> int:
         elif fmt == "geojson":
             atomic_write_text(args.out, json.dumps(track.to_geojson(tr), allow_nan=False) + "\n")
         else:
-            fig = track.figure(tr, tiles)
-            plt = track._pyplot()
-            try:
-                with atomic_target(args.out, suffix=".png") as tmp:
-                    fig.savefig(tmp, dpi=track.DPI, format="png")
-            finally:
-                plt.close(fig)
+            save_png(track.figure(tr, tiles), args.out, track.DPI)
     finally:
         if tiles is not None:
             tiles.close()

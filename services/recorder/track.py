@@ -43,6 +43,7 @@ import numpy as np
 
 from common.geo import Origin, enu_to_geodetic, geodetic_to_enu
 from common.messages import ExecutorEvent, GlobalPath, MissionOrigin, Odom
+from common.plotting import pyplot
 from services.recorder.summary import decode_message, finite_or_none
 
 log = logging.getLogger("asv.recorder")
@@ -335,15 +336,6 @@ def to_geojson(track: Track) -> dict[str, Any]:
 # --------------------------------------------------------------------------- PNG
 
 
-def _pyplot() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def _draw_graph(ax: Any, g: Mapping[str, Any]) -> list[np.ndarray]:
     xy = g.get("xy")
     if not xy:
@@ -364,7 +356,7 @@ def figure(track: Track, tiles: Any = None) -> Any:
     warning is logged and the map left out)."""
     from common.tilemap import TileMapError, draw_base_map
 
-    plt = _pyplot()
+    plt = pyplot()
     xy = np.array([(f.x, f.y) for f in track.fixes], float).reshape(-1, 2)
     fig, ax = plt.subplots(figsize=(8.0, 8.0), dpi=DPI, layout="constrained")
     drawn = [xy] + (_draw_graph(ax, track.graph) if track.graph is not None else [])

@@ -19,6 +19,11 @@ mission, the latest line of each id, bad lines skipped and named) and writes int
 ``tracks/<mission_id>.png``
     each failure's track picture, copied from its record's ``track_png`` (pictures of
     missions that are no longer failures are removed).
+``tracks/<mission_id>.closeup.png``
+    each failure's close-up (:mod:`sim.campaign.closeup`: the true rocks, logs, weeds and
+    shore 40 m round where it failed, the track coloured by time, the hull at each
+    collision), drawn where its mission folder keeps ``scenario.toml`` and the run's
+    ``track.csv``; report.md links it beside the track picture.
 
 An optional ``DIR/explanations.toml`` explains failures (issue 25: every failure fixed or
 explained in the report): a table ``[explanations]`` of mission id -> text (Markdown),
@@ -80,8 +85,10 @@ from typing import Any
 import numpy as np
 
 from common.cli import parse_or_usage
-from common.fileio import atomic_target, atomic_write_bytes, atomic_write_json, atomic_write_text
+from common.fileio import atomic_write_bytes, atomic_write_json, atomic_write_text
+from common.plotting import pyplot, save_png
 from sim.campaign import hardcases
+from sim.campaign.closeup import write_closeup
 from sim.campaign.hardcases import ROCK_GARDEN, VERDICT
 from sim.campaign.results import RESULTS_FILE, MissionRecord, ResultsLog
 
@@ -91,6 +98,8 @@ REPORT_DIR = "report"
 REPORT_MD, SUMMARY_JSON = "report.md", "summary.json"
 SUCCESS_PNG, INTERVENTIONS_PNG, REGRET_PNG = "success.png", "interventions.png", "regret.png"
 TRACKS_DIR = "tracks"
+CLOSEUP_SUFFIX = ".closeup.png"
+"""A failure's close-up (:mod:`sim.campaign.closeup`) beside its track picture."""
 MISSION_REPORT_MD = "report.md"
 """A mission's own report in its ``report_dir`` (services/executor/report.py)."""
 DPI = 110
@@ -267,12 +276,12 @@ def _track_names(ids: Sequence[str]) -> dict[str, str]:
 
 def markdown(
     summary: dict[str, Any],
-    failures: Sequence[tuple[MissionRecord, list[str], str | None, str | None]],
+    failures: Sequence[tuple[MissionRecord, list[str], str | None, str | None, str | None]],
     skipped: Sequence[tuple[int, str]] = (),
     explained: dict[str, str] | None = None,
 ) -> str:
     """report.md's text: ``failures`` as ``(record, reasons, track picture, mission
-    report)``, the two paths relative to the report folder (None: there is none);
+    report, close-up)``, the paths relative to the report folder (None: there is none);
     ``explained``: mission id -> explanation (:func:`load_explanations`)."""
     explained = explained or {}
     s = summary
@@ -347,8 +356,10 @@ def markdown(
         ]  # fmt: skip
     else:
         lines.append("none")
-    for r, reasons, png, mission_md in failures:
+    for r, reasons, png, mission_md, close in failures:
         links = [f"[track]({png})" if png else "no track picture"]
+        if close:
+            links.append(f"[close-up]({close})")
         if mission_md:
             links.append(f"[mission report]({mission_md})")
         lines.append(
@@ -400,24 +411,8 @@ def _keeping_up_lines(k: dict[str, Any]) -> list[str]:
 # --------------------------------------------------------------------------- plots
 
 
-def _pyplot() -> Any:
-    """``matplotlib.pyplot`` on the Agg backend (no display needed), imported when needed."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def _save(fig: Any, path: Path) -> Path:
-    plt = _pyplot()
-    try:
-        with atomic_target(path, suffix=".png") as tmp:
-            fig.savefig(tmp, dpi=DPI, format="png")
-    finally:
-        plt.close(fig)
-    return path
+    return save_png(fig, path, DPI)
 
 
 def _none0(x: float | None) -> float:
@@ -426,7 +421,7 @@ def _none0(x: float | None) -> float:
 
 def _bars_figure(n: int) -> tuple[Any, Any, np.ndarray]:
     """A figure for ``n`` groups of bars, wide enough for their labels; (fig, ax, x)."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(max(6.5, 1.3 * n + 2), 4.2), dpi=DPI, layout="constrained")
     return fig, ax, np.arange(n)
 
@@ -480,7 +475,7 @@ def plot_interventions(summary: dict[str, Any], path: Path) -> Path:
 
 def plot_regret(records: Sequence[MissionRecord], path: Path) -> Path:
     """A histogram of the regret (stacked by scenario set)."""
-    plt = _pyplot()
+    plt = pyplot()
     from matplotlib.ticker import MaxNLocator
 
     fig, ax = plt.subplots(figsize=(6.5, 4.2), dpi=DPI, layout="constrained")
@@ -571,7 +566,7 @@ def write_report(
     summary["failures_explained"] = sum(r.mission_id in explained for r, _ in fails)
     names = _track_names([r.mission_id for r, _ in fails])
     written: dict[str, Path] = {}
-    failures: list[tuple[MissionRecord, list[str], str | None, str | None]] = []
+    failures: list[tuple[MissionRecord, list[str], str | None, str | None, str | None]] = []
     for r, why in fails:
         rel = None
         src = root / r.track_png if r.track_png else None
@@ -581,9 +576,19 @@ def write_report(
             rel = f"{TRACKS_DIR}/{dst.name}"
         md = root / r.report_dir / MISSION_REPORT_MD if r.report_dir else None
         md_rel = f"../{Path(r.report_dir).as_posix()}/{MISSION_REPORT_MD}"
-        failures.append((r, why, rel, md_rel if md is not None and md.is_file() else None))
+        close_rel = None
+        if r.report_dir:  # the mission folder holds the run folder (runner.run_one)
+            name = Path(names[r.mission_id]).stem + CLOSEUP_SUFFIX
+            title = f"{r.mission_id}: {why[0]}"
+            close = write_closeup(root / Path(r.report_dir).parent, why, tracks / name, title)
+            if close is not None:
+                written[f"closeup:{r.mission_id}"] = close
+                close_rel = f"{TRACKS_DIR}/{name}"
+        failures.append(
+            (r, why, rel, md_rel if md is not None and md.is_file() else None, close_rel)
+        )
     if tracks.is_dir():  # pictures of missions that are no longer failures
-        keep = {p.name for k, p in written.items() if k.startswith("track:")}
+        keep = {p.name for k, p in written.items() if k.startswith(("track:", "closeup:"))}
         for old in tracks.glob("*.png"):
             if old.name not in keep and old.is_file() and not old.is_symlink():
                 old.unlink()
