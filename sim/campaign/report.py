@@ -579,7 +579,8 @@ def write_report(
         close_rel = None
         if r.report_dir:  # the mission folder holds the run folder (runner.run_one)
             name = Path(names[r.mission_id]).stem + CLOSEUP_SUFFIX
-            title = f"{r.mission_id}: {why[0]}"
+            main_why = next((w for w in why if not w.startswith("not completed")), why[0])
+            title = f"{r.mission_id}: {main_why}"
             close = write_closeup(root / Path(r.report_dir).parent, why, tracks / name, title)
             if close is not None:
                 written[f"closeup:{r.mission_id}"] = close
