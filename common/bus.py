@@ -558,6 +558,14 @@ class Bus:
                 return bool(pub.matching_status.matching)
         return True
 
+    def has_subscriber(self, topic: str, qos: str = "reliable") -> bool:
+        """Whether a subscriber of ``topic`` is reachable now (Zenoh matching status; no
+        wait): a publisher whose message is costly to make (the simulator's right camera
+        image) makes it only for someone. False while not connected."""
+        if self._session is None:
+            return False
+        return bool(self.publisher_for(topic, qos).matching_status.matching)
+
     @classmethod
     def memory(cls, vehicle: str | None = None) -> Bus:
         """An isolated in-process bus: peer mode, no endpoints, no scouting."""

@@ -144,7 +144,7 @@ class Frame:
     """One rendered stereo frame: BGR uint8 images, depth float32 (m, NaN = none), mask."""
 
     left: np.ndarray
-    right: np.ndarray
+    right: np.ndarray | None  # None: not rendered (render(right=False))
     depth: np.ndarray
     water: np.ndarray  # bool, true water pixels of the left image
     info: dict = field(default_factory=dict)
@@ -520,13 +520,17 @@ class StereoCamera:
         c, s = math.cos(yaw), math.sin(yaw)
         return x + f * c - side * s, y + f * s + side * c
 
-    def render(self, x: float, y: float, yaw: float) -> Frame:
-        """The stereo frame seen from boat pose (x, y, yaw) (ENU m, rad)."""
+    def render(self, x: float, y: float, yaw: float, right: bool = True) -> Frame:
+        """The stereo frame seen from boat pose (x, y, yaw) (ENU m, rad); ``right`` False
+        renders the left view and the depth only (``Frame.right`` None: about 40 % of the
+        frame's time saved when nothing takes the right image)."""
         lx, ly = self.eye(x, y, yaw, right=False)
-        rx, ry = self.eye(x, y, yaw, right=True)
         left, water, depth = self._view(lx, ly, yaw, with_depth=True)
-        right, _, _ = self._view(rx, ry, yaw, with_depth=False)
-        return Frame(left, right, depth, water, {"pose": (x, y, yaw)})
+        img = None
+        if right:
+            rx, ry = self.eye(x, y, yaw, right=True)
+            img, _, _ = self._view(rx, ry, yaw, with_depth=False)
+        return Frame(left, img, depth, water, {"pose": (x, y, yaw)})
 
     def encode(self, img: np.ndarray) -> bytes:
         ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, self.cfg.jpeg_quality])

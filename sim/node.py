@@ -5,7 +5,8 @@ advancing by the clock time elapsed (capped at ``max_step_s`` so a stall never m
 boat jump); ``sim/truth`` at 10 Hz and ``mission/origin`` (latched) at 1 Hz on the bus;
 the MAVLink autopilot, Ping360 and Ping1D emulators on their UDP ports (DESIGN "Device
 interfaces"); the stereo camera (``sim/camera.py``) at ``camera_hz`` (5) simulator-Hz on
-``camera/left``, ``camera/right`` (JPEG) and ``camera/depth`` (float16 m). The three
+``camera/left``, ``camera/right`` (JPEG; rendered only while it has a subscriber) and
+``camera/depth`` (float16 m). The three
 messages of one frame carry one stamp, the clock time of the pose it was rendered at (the
 last physics tick's, not the time rendering and encoding ended), as a stereo camera's grab
 gives the left image and its depth one timestamp; depth is published first, so a consumer
@@ -164,17 +165,27 @@ class SimNode(Service):
 
         Rendering and encoding take tens of ms (hundreds on a busy machine) while physics
         goes on; stamping each message when it was made would date the frame after the
-        pose it shows and give the depth another stamp than its left image."""
+        pose it shows and give the depth another stamp than its left image.
+
+        The right image is rendered and published only while camera/right has a
+        subscriber (Zenoh matching status: the recorder, a viewer); perception takes the
+        left image and the depth, so in a mission stack nothing does, and the second view
+        was about a sixth of the simulator's CPU (py-spy on a rock-garden mission at 2x).
+        Counter ``camera_right_skipped``: frames without it."""
         assert self.camera is not None
         stamp, (x, y, yaw) = self._pose_at
-        f = self.camera.render(x, y, yaw)
+        want_right = self.bus.has_subscriber("camera/right", CameraImage.QOS)
+        f = self.camera.render(x, y, yaw, right=want_right)
         intr = self.camera.cfg.intrinsics()
         depth = DepthImage(depth=f.depth.astype(np.float16), stamp=stamp)
         left = CameraImage(jpeg=self.camera.encode(f.left), **intr, stamp=stamp)
-        right = CameraImage(jpeg=self.camera.encode(f.right), **intr, stamp=stamp)
         self.publish(DepthImage.TOPIC, depth)
         self.publish("camera/left", left)
-        self.publish("camera/right", right)
+        if f.right is not None:
+            right = CameraImage(jpeg=self.camera.encode(f.right), **intr, stamp=stamp)
+            self.publish("camera/right", right)
+        else:
+            self.counters["camera_right_skipped"] += 1
 
     def publish_origin(self) -> None:
         o = self.sim.world.origin

@@ -147,10 +147,10 @@ def test_node_stamps_a_frame_with_the_time_of_the_pose_it_shows(memory_bus, monk
         pose = node.sim.pose()
         render = node.camera.render
 
-        def slow_render(x: float, y: float, yaw: float) -> Frame:
+        def slow_render(x: float, y: float, yaw: float, right: bool = True) -> Frame:
             assert (x, y, yaw) == pose
             clock.now()  # time passes while rendering
-            return render(x, y, yaw)
+            return render(x, y, yaw, right=True)
 
         monkeypatch.setattr(node.camera, "render", slow_render)
         node.publish_camera()
@@ -158,6 +158,43 @@ def test_node_stamps_a_frame_with_the_time_of_the_pose_it_shows(memory_bus, monk
         node.stop()
     assert [topic for topic, _ in sent] == [DepthImage.TOPIC, "camera/left", "camera/right"]
     assert [stamp for _, stamp in sent] == [t_pose] * 3 and t[0] > t_pose
+
+
+def test_the_right_image_is_rendered_only_while_someone_subscribes(memory_bus, monkeypatch) -> None:
+    # Perception takes the left image and the depth: in a mission stack nobody takes
+    # camera/right, and rendering it was a sixth of the simulator's CPU. A subscriber
+    # (the recorder, a viewer) makes the node render and publish it again.
+    from sim.node import SimConfig, SimNode
+    from sim.runner import DevicesConfig, SimParams
+
+    monkeypatch.setattr("sim.node.build_world", lambda sc, res_m: wall_world(30.0))
+    cfg = SimConfig(
+        vehicle_description="heron-sim", sim=SimParams(devices=DevicesConfig(enabled=False))
+    )
+    node = SimNode(memory_bus, cfg)
+    sent: list[str] = []
+    rendered: list[bool] = []
+    render = node.camera.render
+    monkeypatch.setattr(node, "publish", lambda topic, msg: sent.append(topic))
+    monkeypatch.setattr(
+        node.camera,
+        "render",
+        lambda x, y, yaw, right=True: rendered.append(right) or render(x, y, yaw, right=right),
+    )
+    try:
+        node.physics()
+        node.publish_camera()
+        assert sent == [DepthImage.TOPIC, "camera/left"] and rendered == [False]
+        assert node.counters["camera_right_skipped"] == 1
+        sub = memory_bus.subscribe("camera/right", lambda msg: None)
+        assert memory_bus.wait_matching("camera/right", 5.0, CameraImage.QOS)
+        sent.clear()
+        node.publish_camera()
+        assert sent == [DepthImage.TOPIC, "camera/left", "camera/right"]
+        assert rendered == [False, True] and node.counters["camera_right_skipped"] == 1
+        sub.close()
+    finally:
+        node.stop()
 
 
 def test_render_cli_writes_frames(tmp_path: Path, capsys) -> None:
