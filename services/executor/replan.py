@@ -70,13 +70,17 @@ from mission.pcctp import MissionState, SolverConfig, SolverError, solve
 from mission.policy import Policy, PolicyError, policy_document
 from services.executor.paths import (
     as_points,
+    concat,
+    densify,
     edge_points,
     known_edge,
+    node_xy,
     polyline_length,
     project,
     route_path,
+    split_at,
 )
-from services.executor.walker import SNAPSHOT_VERSION, Event, Output, Walker
+from services.executor.walker import SNAPSHOT_VERSION, Event, Output, PublishPath, Walker
 
 DEFAULT_TIME_LIMIT_S = 5.0
 """Wall-clock limit of the onboard search, seconds (the example lake solves in ~10 ms)."""
@@ -457,6 +461,24 @@ def replan_state(walker: Walker, blocked: EdgeSpec, position: Any = None) -> Mis
     return MissionState(nodes[idx], visited, info)
 
 
+def way_back(old: Walker, position: Any, node: Any) -> np.ndarray | None:
+    """The way (n x 2 ENU m) from the boat at ``position`` back along ``old``'s current
+    path to its point nearest ``node`` (the replanned root's node, a node of that path
+    the boat has passed: :func:`replan_state`), densified; None without a position or a
+    path, or when the boat is within ``goal_tolerance_m`` (the arrival radius of every
+    published path) of the node already."""
+    cmd = old.current_command()
+    if position is None or not isinstance(cmd, PublishPath) or len(cmd.points) < 2:
+        return None
+    pos = np.reshape(np.asarray(position, float), 2)
+    end = np.reshape(np.asarray(node, float), 2)
+    if float(np.hypot(*(pos - end))) <= old.params.goal_tolerance_m:
+        return None
+    before, _ = split_at(cmd.points, pos)
+    back, _ = split_at(before[::-1], end)
+    return densify(concat([pos[None], back, end[None]]), old.params.max_step_m)
+
+
 def handover(
     old: Walker, new_policy: Policy, t: float, position: Any = None
 ) -> tuple[Walker, list[Output]]:
@@ -465,8 +487,12 @@ def handover(
 
     It keeps ``old``'s visited / sampled / skipped targets, edge letters, last event and
     revision; an idle ``old`` gives an idle walker (start it as usual). When ``old`` was
-    paused the new walker pauses at once (at ``position`` ENU m, when given). The new
-    walker's ``start`` event is dropped (the caller records the replan event instead).
+    paused the new walker pauses at once (at ``position`` ENU m, when given). With
+    ``position`` (not paused) the way back from it to the new root's node
+    (:func:`way_back`) is the new walker's lead-in (``Walker.start``): a replan that
+    leaves only the way home from a node the boat has passed takes the boat there, not
+    "done" where it is. The new walker's ``start`` event is dropped (the caller records
+    the replan event instead).
     ValueError (from :meth:`Walker.restore`) when the new policy does not fit the state.
     """
     snap = {
@@ -493,7 +519,9 @@ def handover(
     w = Walker.restore(new_policy, snap, t, old.params)
     if old.phase == "idle":
         return w, []
-    out = [o for o in w.start(t) if not (isinstance(o, Event) and o.kind == "start")]
+    at = int(new_policy.nodes[new_policy.root]["state"]["at"])
+    lead = way_back(old, position, node_xy(new_policy.graph, at))
+    out = [o for o in w.start(t, lead_in=lead) if not (isinstance(o, Event) and o.kind == "start")]
     if old.paused:
         out += w.pause(t, position)
     return w, out

@@ -39,6 +39,13 @@ act on, in order: :class:`PublishPath` (``executor/global_path``), :class:`HoldS
   the reason and changes nothing. While paused only ``resume`` and ``abort`` are accepted.
 * :meth:`Walker.snapshot` / :meth:`Walker.restore`: a JSON-able state and its resumption;
   an interrupted attempt keeps its elapsed timer time.
+* Lead-in (``start(t, lead_in=...)``): a replanned policy's root is a node the boat has
+  passed (``replan_state``), not where it is. A first leg of one point (a return home
+  from home: the replan left no target) would end the mission at once with the boat
+  still out (campaign rock-garden-01019: "done" 30 m from home, in front of a rock line,
+  then three contacts while holding there); the lead-in, the way back to that node
+  (:func:`~services.executor.replan.way_back`), is published instead and its arrival
+  ends the leg. Kept in the snapshot.
 
 Phases are DESIGN's ``executor/state`` ones: ``idle`` (not started), ``moving`` (a move,
 or the approach of an attempt), ``attempting`` (crossing a stochastic edge), ``sampling``,
@@ -283,6 +290,9 @@ class Walker:
         self._confirmed = False
         self._aborting = False
         self._abort_path: np.ndarray | None = None
+        # A replan's way from where the boat is to the root node (start(lead_in=...)),
+        # published in place of a one-point first leg (module doc, "Lead-in").
+        self._lead_in: np.ndarray | None = None
 
     # ----------------------------------------------------------------- helpers
 
@@ -341,11 +351,19 @@ class Walker:
             return f"{nid}/approach"
         return f"{nid}"
 
+    def _leg_points(self) -> np.ndarray:
+        """The current leg's path: its points, or the lead-in for a one-point leg."""
+        leg = self._cur_leg()
+        if len(leg.points) == 1 and self._lead_in is not None:
+            return self._lead_in
+        return leg.points
+
     def _publish_leg(self) -> PublishPath:
         leg, p = self._cur_leg(), self.params
         return PublishPath(
-            self._path_id(), leg.points.copy(), p.speed_mps, p.goal_tolerance_m, leg.edge_id
-        )
+            self._path_id(), self._leg_points().copy(), p.speed_mps, p.goal_tolerance_m,
+            leg.edge_id,
+        )  # fmt: skip
 
     def _hold_target(self) -> HoldStation:
         assert self._sample_target is not None
@@ -410,7 +428,7 @@ class Walker:
             out.append(self._publish_leg())
             return
         self.phase = "returning" if self._node()["action"]["kind"] == "home" else "moving"
-        if len(leg.points) == 1:  # already at the leg's end
+        if len(self._leg_points()) == 1:  # already at the leg's end
             self._leg_done(t, out)
             return
         out.append(self._publish_leg())
@@ -418,6 +436,7 @@ class Walker:
     def _leg_done(self, t: float, out: list[Output]) -> None:
         """The current leg's end is reached: finish, sample, or go on."""
         leg = self._cur_leg()
+        self._lead_in = None  # the boat is at the node now
         if self._node()["action"]["kind"] == "home":
             self.phase = "done"
             self._step_t0 = None
@@ -532,12 +551,20 @@ class Walker:
 
     # ----------------------------------------------------------------- inputs
 
-    def start(self, t: float) -> list[Output]:
-        """Start the mission at the policy's root (only from ``idle``)."""
+    def start(self, t: float, lead_in: Any = None) -> list[Output]:
+        """Start the mission at the policy's root (only from ``idle``).
+
+        ``lead_in`` (n x 2 ENU m, n >= 2, ending at the root's node): the way from where the
+        boat is to that node, for a replanned policy whose root the boat is not at
+        (:func:`~services.executor.replan.handover`); published instead of a first leg of
+        one point (a return home from home, the mission otherwise done at once)."""
         if r := self._check_time("start", t):
             return r
         if self.phase != "idle":
             return self._refused("start", f"already started (phase {self.phase})")
+        if lead_in is not None:
+            pts = as_points(lead_in, "lead_in")
+            self._lead_in = pts if len(pts) >= 2 else None
         out: list[Output] = []
         self._event(out, "start", f"mission started ({len(self.policy.nodes)} policy nodes)")
         self._enter(self.policy.root, t, out)
@@ -897,6 +924,7 @@ class Walker:
                 "confirmed": self._confirmed,
             },
             "abort_path": None if self._abort_path is None else self._abort_path.tolist(),
+            "lead_in": None if self._lead_in is None else self._lead_in.tolist(),
             "aborting": self._aborting,
             "last_event": self.last_event,
             "revision": self.revision,
@@ -985,6 +1013,8 @@ class Walker:
         self._aborting = bool(s["aborting"])
         ap = s["abort_path"]
         self._abort_path = None if ap is None else as_points(ap, "abort_path")
+        li = s.get("lead_in")  # snapshots before the lead-in have no key
+        self._lead_in = None if li is None else as_points(li, "lead_in")
         self.last_event = str(s["last_event"])
         self.revision = int(s["revision"])
         timer = s["timer"]

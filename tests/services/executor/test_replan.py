@@ -439,3 +439,58 @@ def test_the_lake_replans_within_the_issue_budget_and_the_bench_functions_run() 
     s = bench.bench_steps(pol, reps=1)
     assert s["walks"] == 2**pol.graph.k and s["steps"] > s["walks"]
     assert 0 < s["step_us_p50"] <= s["step_us_p95"]
+
+
+# --------------------------------------------------------------------------- the lead-in
+
+# rock-garden-01019 (campaign on 955f9c6): the boat stalled 30 m out on the only edge to
+# its targets; the replan left none reachable, and the new policy's return home from the
+# start node (the replan state's node) was a leg of one point: the walker said "done"
+# with the boat 30 m from home, which then held station beside a rock line and hit it.
+LONE: dict[str, Any] = {
+    "name": "lone",
+    "n_nodes": 2,
+    "start": 0,
+    "targets": [1],
+    "xy": [[0.0, 0.0], [100.0, 0.0]],
+    "edges": [{"u": 0, "v": 1, "length": 100.0}],
+    "stochastic_edges": [],
+    "nodes": [{"kind": "start", "name": "dock"}, {"kind": "target", "name": "T1"}],
+}
+STALLED_AT = [30.0, 1.0]
+
+
+def _stalled_on_the_only_edge() -> tuple[Walker, Any]:
+    pol = policy(MissionGraph.from_dict(copy.deepcopy(LONE)))
+    w = Walker(pol)
+    w.start(0.0)
+    assert w.phase == "moving"
+    st = replan_state(w, (0, 1), STALLED_AT)
+    assert st.at == 0 and st.visited == frozenset()
+    return w, replan(pol, st, (0, 1))
+
+
+def test_a_replan_home_from_a_passed_node_takes_the_boat_there_first() -> None:
+    w, res = _stalled_on_the_only_edge()
+    assert res.unreachable == (1,)
+    w2, out = handover(w, res.policy, 120.0, position=STALLED_AT)
+    assert w2.phase == "returning" and not [o for o in out if isinstance(o, Done)]
+    (path,) = [o for o in out if isinstance(o, PublishPath)]
+    assert np.allclose(path.points[0], STALLED_AT) and np.allclose(path.points[-1], [0, 0])
+    assert np.hypot(*np.diff(path.points, axis=0).T).max() <= w.params.max_step_m + 1e-9
+    assert (path.points[1:-1, 0] < 30.0 + 1e-9).all()  # back the way it came
+    # a restart on the way keeps the way home
+    back = Walker.restore(res.policy, w2.snapshot(130.0), 131.0)
+    cmd = back.current_command()
+    assert isinstance(cmd, PublishPath) and np.allclose(cmd.points, path.points)
+    done = [o for o in w2.arrived(200.0) if isinstance(o, Done)]
+    assert w2.phase == "done" and len(done) == 1
+    assert w2.snapshot(201.0)["lead_in"] is None
+
+
+def test_without_a_position_or_at_the_node_the_replan_home_ends_at_once() -> None:
+    w, res = _stalled_on_the_only_edge()
+    w2, out = handover(w, res.policy, 120.0)  # no position: nothing to lead in from
+    assert w2.phase == "done" and [o for o in out if isinstance(o, Done)]
+    w3, out = handover(w, res.policy, 120.0, position=[2.5, 0.0])  # arrived: 3 m
+    assert w3.phase == "done" and not [o for o in out if isinstance(o, PublishPath)]
