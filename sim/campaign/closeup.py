@@ -40,6 +40,7 @@ log = logging.getLogger(__name__)
 HALF_M = 20.0
 """Half the window's side (m)."""
 DPI = 110
+LAND, WATER = "#d9d2bf", "#bfdcf0"
 SCENARIO, RUN, TRACK, EVENTS = "scenario.toml", "run", "track.csv", "events.jsonl"
 _AT = re.compile(r"\((-?\d+(?:\.\d+)?), (-?\d+(?:\.\d+)?)\)")
 
@@ -104,7 +105,8 @@ def closeup_figure(
 ) -> Any:
     """The close-up's matplotlib figure (module doc); ``track`` (n, 3) stamp, x, y."""
     plt = pyplot()
-    from matplotlib.patches import Circle, Polygon
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Circle, Polygon, Rectangle
 
     cx, cy = centre
     boat = BoatConfig()
@@ -118,9 +120,9 @@ def closeup_figure(
         ax.imshow(
             g.water[r0:r1, c0:c1],
             origin="lower",
-            cmap="Blues",
-            vmin=-1.5,
-            vmax=2.5,
+            cmap=ListedColormap([LAND, WATER]),
+            vmin=0,
+            vmax=1,
             interpolation="nearest",
             extent=(g.x0 + c0 * g.res, g.x0 + c1 * g.res, g.y0 + r0 * g.res, g.y0 + r1 * g.res),
         )
@@ -193,6 +195,12 @@ def closeup_figure(
             Circle((0, 0), 1, fc="0.35", ec="0.1", label="rock (breaks the surface)"),
             Circle((0, 0), 1, fc="#c9a26b", ec="#6b4a1b", ls="--", label="rock (submerged; top m)"),
             Line2D([], [], color="#d62728", marker="x", ls="none", label="collision (hull)"),
+            Rectangle((0, 0), 1, 1, fc=LAND, ec="0.5", label="land"),
+            *(
+                [Circle((0, 0), 1, fc="#4caf50", alpha=0.3, label="weeds / lily pads")]
+                if world.patches
+                else []
+            ),
         ],
         loc="upper left",
         fontsize=7,
