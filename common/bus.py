@@ -551,11 +551,10 @@ class Bus:
         t_end = time.monotonic() + timeout
         if not self.wait_connected(timeout):
             return False
-        pub = self.publisher_for(topic, qos)
-        while not pub.matching_status.matching:
+        while not self.has_subscriber(topic, qos):
             left = t_end - time.monotonic()
             if left <= 0 or self._stop.wait(min(0.02, left)):
-                return bool(pub.matching_status.matching)
+                return self.has_subscriber(topic, qos)
         return True
 
     def has_subscriber(self, topic: str, qos: str = "reliable") -> bool:

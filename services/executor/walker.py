@@ -360,10 +360,8 @@ class Walker:
 
     def _publish_leg(self) -> PublishPath:
         leg, p = self._cur_leg(), self.params
-        return PublishPath(
-            self._path_id(), self._leg_points().copy(), p.speed_mps, p.goal_tolerance_m,
-            leg.edge_id,
-        )  # fmt: skip
+        pts = self._leg_points().copy()
+        return PublishPath(self._path_id(), pts, p.speed_mps, p.goal_tolerance_m, leg.edge_id)
 
     def _hold_target(self) -> HoldStation:
         assert self._sample_target is not None
