@@ -9,7 +9,9 @@ The callbacks only store the newest inputs. Two timers:
   global path is free again, a replan was asked, or no path exists yet (the session's
   doc). The first solution is published the moment BIT* has it, better ones as they come.
   A search gets ``infeasible_after_s`` of *clock* time (so ``infeasible_after_s /
-  ASV_TIME_SCALE`` of wall time) to find a first solution.
+  ASV_TIME_SCALE`` of wall time) to find a first solution; after searches that found
+  nothing, twice as long each, up to ``retry_max_factor`` times (the session's "Longer
+  searches").
 * ``publish`` (``publish_hz``, 5): republishes the current path with a fresh stamp (the
   controller holds on a path older than 1 s), or, once no collision-free path has existed
   for ``infeasible_after_s``, a path with ``feasible = false`` (the controller stops and
@@ -36,7 +38,8 @@ Health: status ok ("on the global path", "veering around obstacles", "holding st
 at (x, y): the executor's hold", "idle"), degraded without odometry, without a map (the
 global path is then passed on unchecked), while no path exists (the reason and for how
 long) and for an unusable global path; counters ``plans``, ``trivial``, ``searches``,
-``holds`` (holds entered), ``no_path``, ``path_cut``, ``window_slides``, ``replans_requested``,
+``holds`` (holds entered), ``no_path``, ``longer_searches`` (searches given more time after
+failed ones), ``path_cut``, ``window_slides``, ``replans_requested``,
 ``first_solution_ms`` and ``planning_ms`` of the last search; ``latency_ms`` the moving
 average of the time to a first solution.
 """
@@ -72,6 +75,9 @@ class PlannerConfig(ServiceConfig):
     """Republish rate of the current path (clock-Hz)."""
     infeasible_after_s: float = 1.0
     """Clock seconds without a collision-free path before ``feasible = false``."""
+    retry_max_factor: float = 4.0
+    """After searches that found no path in their time, each next one gets twice the time,
+    up to this many times ``infeasible_after_s`` (:mod:`.session`, "Longer searches")."""
     slide_margin_m: float = 10.0
     """Replan when the boat is this close (m of arc length) to the searched window's end."""
     stale_s: float = 1.0
@@ -82,6 +88,8 @@ class PlannerConfig(ServiceConfig):
     collision: CollisionParams = field(default_factory=CollisionParams)
 
     def __post_init__(self) -> None:
+        if self.retry_max_factor < 1:
+            raise ValueError("retry_max_factor must be >= 1")
         make_planner(self)  # refuse a bad description at load (exit 2)
 
 
@@ -112,7 +120,9 @@ class PlannerNode(Service):
     def setup(self) -> None:
         cfg: PlannerConfig = self.config  # type: ignore[assignment]
         self.cfg = cfg
-        self.session = PlannerSession(make_planner(cfg), cfg.infeasible_after_s, cfg.slide_margin_m)
+        self.session = PlannerSession(
+            make_planner(cfg), cfg.infeasible_after_s, cfg.slide_margin_m, cfg.retry_max_factor
+        )
         self.memory = ObstacleMemory(cfg.obstacle_memory_s, cfg.collision.occupied_level)
         self._memory_seq = 0
         self._last_outcome: tuple[bool, bool] | None = None

@@ -26,6 +26,16 @@ rate with the newest inputs and, unless holding, plans when
 * the current plan veers but the global path in the window became free (back on it), or
 * the last attempt found no path (retried every step).
 
+**Longer searches after failed ones.** A search that runs out of its first-solution time
+(BIT* found nothing: not a boxed-in boat or a walled window, which no time would change)
+doubles the next search's time, up to ``retry_max_factor`` times the first (1 clock s →
+2 → 4), until a search finds a path or the global path changes. Why: on a rock line with
+only a narrow opening and a way round 35 m to the side (campaign rock-garden-01007, -01009,
+-01011, -01019) BIT*'s first solution takes 0.1-2.3 s of wall time on an idle machine
+(median about 0.5 s), and every retry at a 0.5 s wall budget (1 clock s at 2x) started
+afresh: 22-30 searches in a row found nothing and the boat stalled in front of the line
+for 180 s. While searching, the controller holds on its stale path.
+
 Since OMPL's BITstar cannot keep its tree across a moved goal (see
 :mod:`.lateral_bitstar`), each of these is a new search; a path that is still free is kept
 as it is. Every search decides afresh whether to take the wider way round a narrow
@@ -103,10 +113,16 @@ class PlannerSession:
         planner: LateralPlanner,
         infeasible_after_s: float = 1.0,
         slide_margin_m: float = 10.0,
+        retry_max_factor: float = 4.0,
     ) -> None:
+        if retry_max_factor < 1:
+            raise ValueError("retry_max_factor must be >= 1")
         self.planner = planner
         self.infeasible_after_s = float(infeasible_after_s)
         self.slide_margin_m = float(slide_margin_m)
+        self.retry_max_factor = float(retry_max_factor)
+        self.failed_searches = 0
+        """Searches in a row that found no path in their time (module doc)."""
         self.global_path: GlobalPathIn | None = None
         self.frame: CurvilinearFrame | None = None
         self.progress: float | None = None
@@ -156,6 +172,7 @@ class PlannerSession:
         self.frame = frame
         self.progress = None
         self.plan = None
+        self.failed_searches = 0
         if frame is None:
             self.hold = pts[0].copy()
             self.current = PathOut(pts[:1].copy(), True, 0.0)
@@ -185,6 +202,10 @@ class PlannerSession:
         fld = ClearanceField(grid, self.planner.clearance, self.planner.collision, box)  # type: ignore[arg-type]
         fld.relax_near(float(boat[0]), float(boat[1]), self.planner.collision.relax_radius_m)
         return fld.path_free(xy)
+
+    def search_factor(self) -> float:
+        """How many times the first search's time the next search gets (module doc)."""
+        return min(2.0 ** min(self.failed_searches, 30), self.retry_max_factor)
 
     def reason_to_plan(
         self, boat: np.ndarray, grid: Grid | None, grid_seq: int, replan: str | None
@@ -253,6 +274,12 @@ class PlannerSession:
         elif why == "window slid":
             self._count("window_slides")
 
+        if first_solution_s is None:
+            first_solution_s = self.planner.params.first_solution_s
+        if self.search_factor() > 1:
+            self._count("longer_searches")
+        first_solution_s *= self.search_factor()
+
         def solved(pl: Plan) -> None:
             out = PathOut(pl.points.copy(), True, float(pl.cost))
             self.current = out
@@ -269,6 +296,8 @@ class PlannerSession:
             first_solution_s=first_solution_s,
         )
         self._grid_checked = grid_seq
+        timed_out = not plan.feasible and plan.search is not None
+        self.failed_searches = self.failed_searches + 1 if timed_out else 0
         if plan.feasible:
             self.plan = plan
             self.infeasible_since = None

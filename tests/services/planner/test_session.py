@@ -3,14 +3,16 @@ hold (a one-point global path) and leaving it for a path to follow again."""
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 import pytest
 from support.planner_grids import GridBuilder, densify, distance_to_occupied
+from support.rock_line import PATH, rock_line
 
 from services.planner.collision import CollisionParams
-from services.planner.lateral_bitstar import LateralPlanner, PlannerParams
+from services.planner.lateral_bitstar import LateralPlanner, Plan, PlannerParams
 from services.planner.session import GlobalPathIn, PlannerSession
 
 CLEARANCE = 0.99
@@ -91,3 +93,81 @@ def test_an_unusable_path_changes_nothing_and_is_refused_once(
     assert session.holding and np.array_equal(session.publishable().points, [[5.0, 5.0]])  # type: ignore[union-attr]
     assert not session.set_global_path(GlobalPathIn("bad", points))  # the same again: ignored
     assert session.counters["holds"] == 1
+
+
+class ScriptedPlanner(LateralPlanner):
+    """The real planner's class with ``plan`` scripted: it records the first-solution time
+    each search is given and answers with the next scripted outcome ("timeout": BIT* found
+    nothing in its time; "boxed": no search could help; "path": a path)."""
+
+    def __init__(self, outcomes: list[str]) -> None:
+        super().__init__(PlannerParams(), CollisionParams(), CLEARANCE)
+        self.outcomes = list(outcomes)
+        self.budgets: list[float] = []
+
+    def plan(self, grid: Any, frame: Any, boat_xy: Any, **kw: Any) -> Plan:  # noqa: ANN401
+        self.budgets.append(kw["first_solution_s"])
+        what = self.outcomes.pop(0)
+        if what == "path":
+            return Plan(True, np.array([boat_xy, [60.0, 0.0]]), 60.0)
+        search = object() if what == "timeout" else None  # a search ran, or none did
+        return Plan(False, np.zeros((0, 2)), math.inf, reason=what, search=search)  # type: ignore[arg-type]
+
+
+def budgets(outcomes: list[str], retry_max_factor: float = 4.0, new_path_at: int = -1) -> list:
+    planner = ScriptedPlanner(outcomes)
+    session = PlannerSession(planner, retry_max_factor=retry_max_factor)
+    session.set_global_path(GlobalPathIn("0->1", EAST))
+    for k in range(len(outcomes)):
+        if k == new_path_at:
+            session.set_global_path(GlobalPathIn("1->2", EAST[::-1].copy()))
+        session.step(100.0 + 0.2 * k, BOAT, ROCK, grid_seq=1, replan="again", first_solution_s=0.5)
+    return planner.budgets
+
+
+def test_each_search_that_found_nothing_doubles_the_next_ones_time_up_to_the_cap() -> None:
+    assert budgets(["timeout"] * 5 + ["path", "timeout"]) == [0.5, 1.0, 2.0, 2.0, 2.0, 2.0, 0.5]
+    assert budgets(["timeout"] * 3, retry_max_factor=1.0) == [0.5, 0.5, 0.5]  # the cap off
+
+
+def test_no_longer_search_where_time_cannot_help_or_for_a_new_global_path() -> None:
+    # a boxed-in boat (no search ran) resets the doubling; so does another global path
+    assert budgets(["timeout", "timeout", "boxed", "timeout"]) == [0.5, 1.0, 2.0, 0.5]
+    assert budgets(["timeout", "timeout", "timeout"], new_path_at=2) == [0.5, 1.0, 0.5]
+
+
+def test_a_cap_below_one_is_refused_and_the_node_takes_it_from_its_config() -> None:
+    from common.config import ConfigError, from_dict
+    from services.planner.node import PlannerConfig
+
+    with pytest.raises(ValueError, match="retry_max_factor"):
+        PlannerSession(ScriptedPlanner([]), retry_max_factor=0.5)
+    with pytest.raises((ConfigError, ValueError), match="retry_max_factor"):
+        from_dict(PlannerConfig, {"retry_max_factor": 0.5})
+    assert from_dict(PlannerConfig, {"retry_max_factor": 8}).retry_max_factor == 8.0
+
+
+def test_rock_garden_01019_a_too_short_search_gets_longer_until_it_finds_the_way() -> None:
+    # The line of campaign rock-garden-01019 (tests/support/rock_line.py) with
+    # its wide opening shut: only the narrow one (a corridor of a few decimetres) is left,
+    # where BIT*'s first solution takes 0.1-2.3 s of wall time here. A first budget of
+    # 0.02 s is too short on any machine; doubling (cap 2**10: up to 20 s, a loaded
+    # machine's margin) finds the way, where retries at 0.02 s each never do.
+    def run(cap: float) -> tuple[bool, PlannerSession]:
+        planner = LateralPlanner(PlannerParams(improve_s=0.0), CollisionParams(), 0.49 + 0.5)
+        session = PlannerSession(planner, retry_max_factor=cap)
+        session.set_global_path(GlobalPathIn("0->3", PATH))
+        grid = rock_line(wide_open=False)
+        for k in range(12):
+            res = session.step(100.0 + k, np.array([28.0, 0.0]), grid, 1, first_solution_s=0.02)
+            if res.plan is not None and res.plan.feasible:
+                return True, session
+        return False, session
+
+    found, session = run(2.0**10)
+    assert found and session.counters["longer_searches"] >= 1
+    out = session.publishable()
+    assert out is not None and out.feasible
+    found_flat, flat = run(1.0)
+    assert not found_flat and flat.counters["no_path"] == 12
+    assert "longer_searches" not in flat.counters
