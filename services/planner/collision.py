@@ -61,14 +61,22 @@ class CollisionParams:
     field_resolution_m: float = 0.125
     """Resolution of the clearance field (m; the grid is upsampled to it)."""
     relax_radius_m: float = 1.5
-    """Within this distance of the boat only occupied cells count (no clearance), so that a
-    boat already closer than the clearance to an obstacle can still plan away from it."""
+    """Within this distance of the boat the clearance is relaxed to the boat's own distance
+    from the nearest occupied cell (:meth:`ClearanceField.relax_near`), so that a boat
+    already closer than the clearance to an obstacle can still plan away from it or along
+    it, but not closer than the hull's half-width."""
+    relax_slack_m: float = 0.25
+    """How much closer (m) than the boat itself a point within ``relax_radius_m`` may be to
+    an occupied cell while the boat is farther than the hull's half-width from it (the
+    distances are between 0.125 m cell centres)."""
 
     def __post_init__(self) -> None:
         if not 0 < self.unknown_level <= self.occupied_level <= 255:
             raise ValueError("need 0 < unknown_level <= occupied_level <= 255")
-        if self.margin_m < 0 or self.unknown_cost < 0 or self.relax_radius_m < 0:
-            raise ValueError("margin_m, unknown_cost and relax_radius_m must be >= 0")
+        if min(self.margin_m, self.unknown_cost, self.relax_radius_m, self.relax_slack_m) < 0:
+            raise ValueError(
+                "margin_m, unknown_cost, relax_radius_m and relax_slack_m must be >= 0"
+            )
         if not (0 < self.check_step_m <= 0.25 + 1e-12):
             raise ValueError("check_step_m must be in (0, 0.25] m (the issue's contract)")
         if self.field_resolution_m <= 0:
@@ -150,15 +158,36 @@ class ClearanceField:
             unk_r = np.full(self.shape, np.inf)
         self._unknown_r = np.minimum(unk_r, to_edge)
         self._relax: tuple[float, float, float] | None = None
+        self._relax_floor = 0.0
+        """Within the relaxed disc a point is free when its ``distance`` is at least this."""
         # per fine cell: 0 blocked (occupied), 1 inside the clearance, 2 free; +4 unknown
         self._code = (
             np.where(occ_f, 0, np.where(self.free_mask, 2, 1)) + 4 * self.unknown_mask
         ).astype(np.uint8)
 
     def relax_near(self, x: float, y: float, radius_m: float) -> None:
-        """Inside ``radius_m`` of (x, y) only occupied cells are obstacles (the boat's own
-        neighbourhood; :attr:`CollisionParams.relax_radius_m`)."""
+        """Inside ``radius_m`` of (x, y) (the boat; :attr:`CollisionParams.relax_radius_m`)
+        a point inside the clearance is free when its distance from the nearest occupied
+        cell is at least
+
+            floor = max(d − relax_slack_m, min(d, clearance − margin_m) − res / 2),
+
+        d the distance at (x, y), res the field's cell (0.125 m): a boat inside the
+        clearance can plan away from an obstacle or along it, a little closer (the slack)
+        while it is farther than the hull's half-width (clearance − margin), no more than
+        half a cell closer (the distances' rounding) once it is nearer than that.
+        Occupied cells are never free.
+
+        Why: with only occupied cells counting there (the rule before), a boat in the
+        mouth of an opening narrower than its clearance could plan through it whenever
+        the narrowest part was within ``radius_m``; in campaign rock-garden-01010, -01013
+        and -01016 the hull's corner touched a rock bounding such an opening with the
+        boat's centre 0.55-0.8 m from the rock's surface."""
+        row, col, inside = self._index(np.array([x, y], float))
+        d = float(self.distance[row, col]) if inside else 0.0
+        hull = self.clearance - self.params.margin_m
         self._relax = (float(x), float(y), float(radius_m))
+        self._relax_floor = max(d - self.params.relax_slack_m, min(d, hull) - self.res / 2)
 
     def free_point(self, x: float, y: float) -> bool:
         """:meth:`free` of one point, in plain Python (for OMPL's state checks)."""
@@ -171,7 +200,8 @@ class ClearanceField:
             return True
         if self._relax is not None and code == 1:
             rx, ry, r = self._relax
-            return (x - rx) ** 2 + (y - ry) ** 2 <= r * r
+            near = (x - rx) ** 2 + (y - ry) ** 2 <= r * r
+            return near and float(self.distance[row, col]) >= self._relax_floor
         return False
 
     def radii(self, x: float, y: float) -> tuple[float, float]:
@@ -213,6 +243,7 @@ class ClearanceField:
             return False, unknown
         rx, ry, r = self._relax
         near = (xy[:, 0] - rx) ** 2 + (xy[:, 1] - ry) ** 2 <= r * r
+        near &= self.distance[row, col] >= self._relax_floor
         return bool(((c == 2) | near).all()), unknown
 
     def _index(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -231,7 +262,10 @@ class ClearanceField:
             x, y, r = self._relax
             near = np.hypot(xy[..., 0] - x, xy[..., 1] - y) <= r
             if near.any():
-                ok = np.where(near, inside & ~self.occupied_mask[row, col], ok)
+                keep = ~self.occupied_mask[row, col] & (
+                    self.distance[row, col] >= self._relax_floor
+                )
+                ok = np.where(near, inside & keep, ok)
         return ok
 
     def unknown(self, xy: np.ndarray) -> np.ndarray:

@@ -4,7 +4,7 @@ free and crosses no unknown cell at every dense point, checked against the grid'
 from __future__ import annotations
 
 import numpy as np
-from support.planner_grids import GridBuilder, distance_to_occupied
+from support.planner_grids import GridBuilder, densify, distance_to_occupied
 
 from services.planner.collision import ClearanceField, CollisionParams
 from services.planner.curvilinear import CurvilinearFrame
@@ -70,3 +70,48 @@ def test_unknown_radius_keeps_covered_motions_out_of_unknown_cells() -> None:
     # a motion across the unknown patch is never covered, one beside it can be
     assert not fld.covers((5.0, 0.0), (17.0, 0.0), 12.0)
     assert fld.covers((5.0, 10.0), (17.0, 10.0), 12.0)
+
+
+def gap(half_gap: float = 0.6, r: float = 1.0) -> GridBuilder:
+    """Two mapped rocks across y = 0 at x = 20 leaving ``2 * half_gap`` m between them (a
+    corridor narrower than the clearance), walled on to the grid's edges: the only way."""
+    gb = GridBuilder().disc(20.0, half_gap + r, r).disc(20.0, -half_gap - r, r)
+    return gb.box(19.5, half_gap + r, 20.5, 40.0).box(19.5, -40.0, 20.5, -half_gap - r)
+
+
+def test_relaxed_near_the_boat_no_point_is_nearer_an_obstacle_than_the_boat() -> None:
+    # campaign rock-garden-01010/-01013/-01016: the boat in the mouth of an opening narrower
+    # than its clearance; the relaxed disc (1.5 m) reaching the opening's narrowest part
+    g = gap().grid()
+    boat = np.array([18.6, 0.0])
+    d_boat = distance_to_occupied(g, boat[None])[0]
+    assert CLEARANCE < d_boat < CLEARANCE + 0.3  # outside the clearance, the gap within reach
+    through = np.array([[18.6, 0.0], [19.2, 0.0], [20.0, 0.0], [20.8, 0.0]])
+    pts = densify(through, 0.05)
+    assert distance_to_occupied(g, pts).min() < d_boat - 0.4  # the gap is nearer the rocks
+    for slack, passes in ((1e9, True), (CollisionParams().relax_slack_m, False)):
+        # an unbounded slack is the rule before: only occupied cells count near the boat
+        fld = ClearanceField(g, CLEARANCE, CollisionParams(relax_slack_m=slack), (0, -20, 40, 20))
+        fld.relax_near(*boat, 1.5)
+        inside = pts[np.hypot(*(pts - boat).T) <= 1.5]
+        assert bool(fld.free(inside).all()) is passes
+        assert all(fld.free_point(*p) for p in inside) is passes
+        assert fld.check(inside)[0] is passes
+    # away from the rocks and along them at the boat's own distance stay free
+    fld = ClearanceField(g, CLEARANCE, CollisionParams(), (0, -20, 40, 20))
+    fld.relax_near(*boat, 1.5)
+    away = densify(np.array([[18.6, 0.0], [17.5, 0.0]]), 0.05)
+    assert fld.free(away).all() and fld.check(away)[0]
+
+
+def test_a_boat_nearer_than_its_half_width_can_still_plan_away() -> None:
+    # a rock mapped 0.3 m from the boat (hull half-width 0.49 m): away is free, closer is not
+    g = GridBuilder().box(20.0, -40.0, 40.0, 40.0).grid()  # a wall east of x = 20
+    boat = np.array([19.6, 0.0])
+    fld = ClearanceField(g, CLEARANCE, CollisionParams(), (0, -20, 40, 20))
+    fld.relax_near(*boat, 1.5)
+    assert fld.free(boat[None])[0]
+    west = densify(np.array([[19.6, 0.0], [18.5, 0.0]]), 0.05)
+    along = densify(np.array([[19.6, 0.0], [19.6, 1.2]]), 0.05)
+    closer = np.array([[19.85, 0.3]])
+    assert fld.free(west).all() and fld.free(along).all() and not fld.free(closer)[0]
