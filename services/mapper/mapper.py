@@ -176,6 +176,14 @@ class SonarModel:
     """Horizontal beam width (deg) a clear angle covers."""
     beam_rays: int = 3
     """Rays spread evenly across the beam width per clear angle (1 = the axis only)."""
+    shadow_fill_m: float = 1.0
+    """An obstacle point also occupies its beam this far (m) behind it, at half-cell steps:
+    the Ping360 hears a rock's near face and then its acoustic shadow (``services/sonar``
+    detect), so the rock's body lies behind the echo, unseen. 0: the echo's cell alone.
+    Why: in the campaign's rock gardens the hull clipped submerged rocks (up to 1.5 m in
+    radius) bounding a narrow opening, mapped from their near-face echoes only and so
+    smaller than they are on the opening's side (rock-garden-01000, -01002, -01004,
+    -01010). Cells filled so and seen clear from elsewhere are cleared as any others."""
     log_odds: SonarLogOdds = field(default_factory=SonarLogOdds)
     """Sonar layer inverse model (TOML ``[map.sonar.log_odds]``)."""
 
@@ -184,6 +192,8 @@ class SonarModel:
             raise ValueError("sonar: max_range_m > 0, beam_rays >= 1, beam_width_deg >= 0")
         if self.blind_range_m < 0:
             raise ValueError(f"sonar.blind_range_m must be >= 0, got {self.blind_range_m}")
+        if self.shadow_fill_m < 0:
+            raise ValueError(f"sonar.shadow_fill_m must be >= 0, got {self.shadow_fill_m}")
 
 
 @dataclass
@@ -239,6 +249,24 @@ class ScanStats(NamedTuple):
     """Hits beyond the max range (ignored)."""
     cells_free: int
     cells_occupied: int
+
+
+def shadow_filled(
+    points: np.ndarray, head: tuple[float, float], fill_m: float, step_m: float
+) -> np.ndarray:
+    """Obstacle ``points`` (n×2, boat FLU m) followed by, for each, the points of its beam
+    behind it (away from the sonar ``head``) every ``step_m`` up to ``fill_m``
+    (:attr:`SonarModel.shadow_fill_m`): (n·(1 + k))×2."""
+    pts = np.asarray(points, np.float64).reshape(-1, 2)
+    k = int(math.floor(fill_m / step_m + 1e-9)) if fill_m > 0 and step_m > 0 else 0
+    if k == 0 or pts.shape[0] == 0:
+        return pts
+    d = pts - np.asarray(head, np.float64)
+    r = np.hypot(d[:, 0], d[:, 1])
+    u = np.divide(d, r[:, None], out=np.zeros_like(d), where=r[:, None] > 0)
+    t = step_m * np.arange(1, k + 1, dtype=np.float64)
+    behind = pts[:, None, :] + u[:, None, :] * t[None, :, None]
+    return np.vstack((pts, behind[r > 0].reshape(-1, 2)))
 
 
 def _to_enu(pose: Pose, flu: np.ndarray) -> np.ndarray:
@@ -347,7 +375,10 @@ class Mapper:
         finite = np.isfinite(pts).all(axis=1)
         rng = np.hypot(pts[:, 0] - hx, pts[:, 1] - hy)
         use = finite & (rng <= son.max_range_m)
-        hits = _to_enu(pose, pts[use])
+        n_hits = int(np.count_nonzero(use))
+        hits = _to_enu(
+            pose, shadow_filled(pts[use], (hx, hy), son.shadow_fill_m, self.grid.resolution / 2)
+        )
         ang = np.asarray(clear_angles, np.float64).ravel()
         ang = ang[np.isfinite(ang)]
         r = min(float(clear_range_m), son.max_range_m)
@@ -363,7 +394,7 @@ class Mapper:
         sx, sy = _to_enu(pose, (hx, hy))[0]
         cf, co = self._scan(SONAR, (float(sx), float(sy)), ends, hits, son.blind_range_m)
         return ScanStats(
-            hits=int(hits.shape[0]),
+            hits=n_hits,
             frees=n_clear,
             ignored=0,
             bad=int(np.count_nonzero(~finite)),

@@ -202,7 +202,7 @@ def test_moved_obstacle_decays_away_in_the_configured_time() -> None:
 
 
 def _saturated_point_grid(depth: float | None) -> tuple[np.ndarray, tuple[int, int]]:
-    m = Mapper(None, HERON)
+    m = Mapper(MapParams(sonar=SonarModel(shadow_fill_m=0.0)), HERON)  # the echo's cell only
     pt = np.array([[9.0, -1.0]], np.float32)
     for _ in range(10):
         m.integrate_sonar(pt, np.zeros(0, np.float32), 0.0, Pose(0.0, 0.0, 0.0))
@@ -325,3 +325,45 @@ def test_ray_origins_follow_the_vehicle_description(name: str, tmp_path) -> None
     m.integrate_waterline(state, np.full((W, 3), np.nan, np.float32), pose)
     cam_edges = free_cells_ahead(m.grid.layers[0], origin, y0)
     assert cam_edges.min() == math.floor((x0 + v.camera.forward_m) / RES) * RES
+
+
+def test_an_echo_occupies_its_beam_behind_it_to_the_shadow_fill_depth() -> None:
+    # a submerged rock's near face 9 m ahead of the head: its body (the shadow) lies behind
+    m = Mapper(None, HERON)  # shadow_fill_m 1.0 m by default
+    pose = Pose(0.0, 0.0, 0.0)
+    origin = grid_origin(0, 0)
+    echo = np.array([[SONAR_FWD + 9.0, 0.0]], np.float32)
+    st = m.integrate_sonar(echo, np.zeros(0, np.float32), 0.0, pose)
+    assert st.hits == 1  # the message's points, not the filled ones
+    sonar = m.grid.layers[1]
+    for d in (9.0, 9.5, 10.0):  # the echo, the body behind it
+        assert sonar[cell(origin, SONAR_FWD + d + 0.1, 0.0)] > 0, d
+    assert sonar[cell(origin, SONAR_FWD + 11.6, 0.0)] == 0  # past the fill and its halo
+    assert sonar[cell(origin, SONAR_FWD + 7.4, 0.0)] == 0  # in front: untouched
+    # without the fill only the echo's 3x3 block
+    m0 = Mapper(MapParams(sonar=SonarModel(shadow_fill_m=0.0)), HERON)
+    m0.integrate_sonar(echo, np.zeros(0, np.float32), 0.0, pose)
+    assert m0.grid.layers[1][cell(origin, SONAR_FWD + 10.6, 0.0)] == 0
+    assert np.count_nonzero(m0.grid.layers[1]) < np.count_nonzero(sonar)
+    # seen clear from the side (a beam across the filled cells), they are cleared
+    side = Pose(SONAR_FWD + 10.5, -6.0, math.pi / 2)  # facing north, 6 m south of them
+    for _ in range(10):  # a miss is -0.4 against the hit's +2.0
+        m.integrate_sonar(np.zeros((0, 2), np.float32), np.zeros(1, np.float32), 12.0, side)
+    assert sonar[cell(origin, SONAR_FWD + 10.5, 0.1)] < 0
+
+
+def test_shadow_filled_steps_along_each_beam_away_from_the_head() -> None:
+    from services.mapper.mapper import shadow_filled
+
+    pts = np.array([[3.0, 4.0], [0.0, -2.0]])  # 5 m and 2 m from a head at the origin
+    out = shadow_filled(pts, (0.0, 0.0), 1.0, 0.25)
+    assert out.shape == (2 + 2 * 4, 2)
+    np.testing.assert_allclose(out[:2], pts)
+    r = np.hypot(out[:, 0], out[:, 1])
+    np.testing.assert_allclose(np.sort(r[2:6]), [5.25, 5.5, 5.75, 6.0])  # on the first beam
+    np.testing.assert_allclose(np.arctan2(out[2:6, 1], out[2:6, 0]), math.atan2(4, 3))
+    np.testing.assert_allclose(out[6:, 0], 0.0)
+    np.testing.assert_allclose(np.sort(out[6:, 1]), [-3.0, -2.75, -2.5, -2.25])
+    assert shadow_filled(pts, (0.0, 0.0), 0.0, 0.25).shape == (2, 2)
+    with pytest.raises(ValueError, match="shadow_fill_m"):
+        SonarModel(shadow_fill_m=-1.0)
