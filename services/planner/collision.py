@@ -262,10 +262,11 @@ class ClearanceField:
             x, y, r = self._relax
             near = np.hypot(xy[..., 0] - x, xy[..., 1] - y) <= r
             if near.any():
+                # inside the clearance there: free when no nearer than the floor
                 keep = ~self.occupied_mask[row, col] & (
                     self.distance[row, col] >= self._relax_floor
                 )
-                ok = np.where(near, inside & keep, ok)
+                ok = ok | (near & inside & keep)
         return ok
 
     def unknown(self, xy: np.ndarray) -> np.ndarray:

@@ -115,3 +115,15 @@ def test_a_boat_nearer_than_its_half_width_can_still_plan_away() -> None:
     along = densify(np.array([[19.6, 0.0], [19.6, 1.2]]), 0.05)
     closer = np.array([[19.85, 0.3]])
     assert fld.free(west).all() and fld.free(along).all() and not fld.free(closer)[0]
+
+
+def test_relaxed_far_from_obstacles_every_point_outside_the_clearance_stays_free() -> None:
+    # the relaxed floor only ever frees points inside the clearance: in open water (the
+    # boat 14 m from a rock) the points round the boat are free whatever their distance
+    g = GridBuilder().disc(15.0, 0.0, 1.0).grid()
+    fld = ClearanceField(g, CLEARANCE, CollisionParams(), (-5, -20, 40, 20))
+    fld.relax_near(0.0, 0.0, 1.5)
+    ang = np.linspace(0, 2 * np.pi, 24, endpoint=False)
+    ring = np.column_stack([np.cos(ang), np.sin(ang)]) * np.linspace(0.1, 1.5, 24)[:, None]
+    assert fld.free(ring).all() and fld.check(ring)[0]
+    assert all(fld.free_point(*p) for p in ring)
