@@ -75,6 +75,9 @@ class PlannerConfig(ServiceConfig):
     """Republish rate of the current path (clock-Hz)."""
     infeasible_after_s: float = 1.0
     """Clock seconds without a collision-free path before ``feasible = false``."""
+    cut_stop_m: float = 2.0
+    """A path cut by new obstacles is published cut short this far (m) before its first
+    blocked point while it is replanned (:mod:`.session`)."""
     retry_max_factor: float = 4.0
     """After searches that found no path in their time, each next one gets twice the time,
     up to this many times ``infeasible_after_s`` (:mod:`.session`, "Longer searches")."""
@@ -88,8 +91,8 @@ class PlannerConfig(ServiceConfig):
     collision: CollisionParams = field(default_factory=CollisionParams)
 
     def __post_init__(self) -> None:
-        if self.retry_max_factor < 1:
-            raise ValueError("retry_max_factor must be >= 1")
+        if self.retry_max_factor < 1 or self.cut_stop_m < 0:
+            raise ValueError("retry_max_factor must be >= 1 and cut_stop_m >= 0")
         make_planner(self)  # refuse a bad description at load (exit 2)
 
 
@@ -121,7 +124,11 @@ class PlannerNode(Service):
         cfg: PlannerConfig = self.config  # type: ignore[assignment]
         self.cfg = cfg
         self.session = PlannerSession(
-            make_planner(cfg), cfg.infeasible_after_s, cfg.slide_margin_m, cfg.retry_max_factor
+            make_planner(cfg),
+            cfg.infeasible_after_s,
+            cfg.slide_margin_m,
+            cfg.retry_max_factor,
+            cfg.cut_stop_m,
         )
         self.memory = ObstacleMemory(cfg.obstacle_memory_s, cfg.collision.occupied_level)
         self._memory_seq = 0

@@ -26,6 +26,12 @@ rate with the newest inputs and, unless holding, plans when
 * the current plan veers but the global path in the window became free (back on it), or
 * the last attempt found no path (retried every step).
 
+**A cut path is cut short first.** When new occupied cells cut the current path, the part
+of it before the cut (ending ``cut_stop_m``, 2 m, short of the first blocked point; the
+boat's position alone, a hold, when less is left) is published at once, before the
+search: the controller brakes to its end instead of following the old path into the
+obstacle while BIT* searches (up to ``retry_max_factor`` × 1 clock s after failed ones).
+
 **Longer searches after failed ones.** A search that runs out of its first-solution time
 (BIT* found nothing: not a boxed-in boat or a walled window, which no time would change)
 doubles the next search's time, up to ``retry_max_factor`` times the first (1 clock s →
@@ -114,15 +120,21 @@ class PlannerSession:
         infeasible_after_s: float = 1.0,
         slide_margin_m: float = 10.0,
         retry_max_factor: float = 4.0,
+        cut_stop_m: float = 2.0,
     ) -> None:
         if retry_max_factor < 1:
             raise ValueError("retry_max_factor must be >= 1")
+        if cut_stop_m < 0:
+            raise ValueError("cut_stop_m must be >= 0")
+        self.cut_stop_m = float(cut_stop_m)
         self.planner = planner
         self.infeasible_after_s = float(infeasible_after_s)
         self.slide_margin_m = float(slide_margin_m)
         self.retry_max_factor = float(retry_max_factor)
         self.failed_searches = 0
         """Searches in a row that found no path in their time (module doc)."""
+        self.cut: PathOut | None = None
+        """The prefix of a cut path published while it is replanned (module doc)."""
         self.global_path: GlobalPathIn | None = None
         self.frame: CurvilinearFrame | None = None
         self.progress: float | None = None
@@ -194,14 +206,37 @@ class PlannerSession:
         keep = s <= self.planner.params.window_length_m
         return xy[i:][keep] if keep.sum() >= 2 else xy[i : i + 2]
 
-    def _free(self, grid: Grid, xy: np.ndarray, boat: np.ndarray) -> bool:
-        if len(xy) < 2:
-            return True
+    def _field(self, grid: Grid, xy: np.ndarray, boat: np.ndarray) -> ClearanceField:
         pad = self.planner.clearance + 1.0
         box = (*(xy.min(axis=0) - pad), *(xy.max(axis=0) + pad))
         fld = ClearanceField(grid, self.planner.clearance, self.planner.collision, box)  # type: ignore[arg-type]
         fld.relax_near(float(boat[0]), float(boat[1]), self.planner.collision.relax_radius_m)
-        return fld.path_free(xy)
+        return fld
+
+    def _free(self, grid: Grid, xy: np.ndarray, boat: np.ndarray) -> bool:
+        if len(xy) < 2:
+            return True
+        return self._field(grid, xy, boat).path_free(xy)
+
+    def free_prefix(self, grid: Grid, xy: np.ndarray, boat: np.ndarray) -> np.ndarray:
+        """The part of the path ``xy`` (n×2 ENU m, from the boat on) that is free in
+        ``grid``, ending ``cut_stop_m`` short of its first blocked point; the boat's own
+        position alone (a hold) when less than that is left. The path the controller
+        follows (and brakes to the end of) while a cut path is replanned (module doc)."""
+        boat = np.asarray(boat, float)
+        if len(xy) < 2:
+            return boat[None].copy()
+        fld = self._field(grid, xy, boat)
+        dense = fld.densify(xy)
+        blocked = ~fld.free(dense)
+        if not blocked.any():
+            return xy
+        s = polyline_length(dense)
+        stop = s[int(np.argmax(blocked))] - self.cut_stop_m
+        if stop <= 0.5:
+            return boat[None].copy()
+        keep = dense[s <= stop]
+        return keep if len(keep) >= 2 else boat[None].copy()
 
     def search_factor(self) -> float:
         """How many times the first search's time the next search gets (module doc)."""
@@ -271,6 +306,12 @@ class PlannerSession:
             self._count("replans_requested")
         elif why == "path cut by new obstacles":
             self._count("path_cut")
+            if self.current is not None and grid is not None:
+                ahead = self._window_ahead(self.current.points, boat)
+                prefix = self.free_prefix(grid, ahead, boat)
+                self.current = self.cut = PathOut(prefix, True, float(polyline_length(prefix)[-1]))
+                if on_solution is not None:
+                    on_solution(self.cut)
         elif why == "window slid":
             self._count("window_slides")
 
@@ -310,7 +351,8 @@ class PlannerSession:
         else:
             self._count("no_path")
             still_ok = (
-                self.plan is not None
+                self.current is not self.cut  # a cut path's prefix is no way on
+                and self.plan is not None
                 and self.plan.feasible
                 and self.current is not None
                 and grid is not None
@@ -320,7 +362,8 @@ class PlannerSession:
                 if self.infeasible_since is None:
                     self.counters["no_path_ms"] = 0
                 self.plan = plan
-                self.current = None
+                # the prefix is braked along until infeasible_after_s, then feasible = false
+                self.current = self.cut if self.current is self.cut else None
                 if self.infeasible_since is None:
                     self.infeasible_since = now
                 self.infeasible_reason = plan.reason

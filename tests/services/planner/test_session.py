@@ -13,7 +13,7 @@ from support.rock_line import PATH, rock_line
 
 from services.planner.collision import CollisionParams
 from services.planner.lateral_bitstar import LateralPlanner, Plan, PlannerParams
-from services.planner.session import GlobalPathIn, PlannerSession
+from services.planner.session import GlobalPathIn, PathOut, PlannerSession
 
 CLEARANCE = 0.99
 ROCK = GridBuilder().disc(15.0, 0.0, 1.0).grid()  # on the straight path east: a search
@@ -171,3 +171,55 @@ def test_rock_garden_01019_a_too_short_search_gets_longer_until_it_finds_the_way
     found_flat, flat = run(1.0)
     assert not found_flat and flat.counters["no_path"] == 12
     assert "longer_searches" not in flat.counters
+
+
+FREE = GridBuilder().grid()
+
+
+def cut_session(planner: LateralPlanner) -> tuple[PlannerSession, list]:
+    """A session on the clear EAST path (the global path itself published), and the list
+    the paths it publishes from then on go to."""
+    session = PlannerSession(planner)
+    session.set_global_path(GlobalPathIn("0->1", EAST))
+    session.step(100.0, BOAT, FREE, grid_seq=1)
+    assert session.plan is not None and session.plan.trivial
+    return session, []
+
+
+def test_a_cut_path_is_cut_short_before_the_cut_then_replanned() -> None:
+    session, out = cut_session(SpyPlanner())
+    res = session.step(100.2, BOAT, ROCK, grid_seq=2, on_solution=out.append)
+    assert res.planned == "path cut by new obstacles" and res.plan is not None
+    assert res.plan.feasible and len(out) >= 2
+    prefix = out[0].points
+    # on the old path (y = 0), from the boat, free, ending 2 m before the first blocked point
+    assert np.allclose(prefix[:, 1], 0.0) and np.allclose(prefix[0], BOAT)
+    blocked_at = 15.0 - 1.0 - CLEARANCE  # the rock's disc (r 1 m at x 15) + the clearance
+    assert blocked_at - 2.0 - 0.5 <= prefix[-1, 0] <= blocked_at - 2.0 + 0.3
+    assert distance_to_occupied(ROCK, densify(prefix)).min() >= CLEARANCE
+    assert session.publishable() is out[-1] and out[-1].points[-1, 0] == pytest.approx(60.0)
+
+
+def test_a_cut_close_ahead_is_a_hold_where_the_boat_is() -> None:
+    session, out = cut_session(SpyPlanner())
+    near = GridBuilder().disc(3.5, 0.0, 1.0).grid()  # blocked from 1.5 m: less than 2 m left
+    session.step(100.2, BOAT, near, grid_seq=2, on_solution=out.append)
+    assert out[0].points.shape == (1, 2) and np.allclose(out[0].points, BOAT)
+
+
+def test_a_cut_path_without_a_new_one_is_braked_along_then_infeasible() -> None:
+    planner = ScriptedPlanner(["timeout", "timeout", "timeout"])
+    session = PlannerSession(planner)
+    session.set_global_path(GlobalPathIn("0->1", EAST))
+    session.plan = Plan(True, EAST.copy(), 60.0, trivial=True)  # following the global path
+    session.current = PathOut(EAST.copy(), True, 60.0)
+    session._grid_checked = 1
+    out: list = []
+    res = session.step(100.0, BOAT, ROCK, grid_seq=2, on_solution=out.append)
+    assert res.planned == "path cut by new obstacles" and res.status == "degraded"
+    assert session.publishable() is out[0] and out[0].feasible  # the prefix, still published
+    assert session.step(100.5, BOAT, ROCK, grid_seq=2).planned == "retry: no path yet"
+    assert session.publishable() is out[0]
+    session.step(101.1, BOAT, ROCK, grid_seq=2)  # 1 clock s without a path
+    now = session.publishable()
+    assert now is not None and not now.feasible and len(now.points) == 0
