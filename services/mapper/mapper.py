@@ -176,14 +176,17 @@ class SonarModel:
     """Horizontal beam width (deg) a clear angle covers."""
     beam_rays: int = 3
     """Rays spread evenly across the beam width per clear angle (1 = the axis only)."""
-    shadow_fill_m: float = 1.0
+    shadow_fill_m: float = 0.0
     """An obstacle point also occupies its beam this far (m) behind it, at half-cell steps:
     the Ping360 hears a rock's near face and then its acoustic shadow (``services/sonar``
-    detect), so the rock's body lies behind the echo, unseen. 0: the echo's cell alone.
-    Why: in the campaign's rock gardens the hull clipped submerged rocks (up to 1.5 m in
-    radius) bounding a narrow opening, mapped from their near-face echoes only and so
-    smaller than they are on the opening's side (rock-garden-01000, -01002, -01004,
-    -01010). Cells filled so and seen clear from elsewhere are cleared as any others."""
+    detect), so the rock's body lies behind the echo, unseen. 0 (the default): the echo's
+    cell alone. Why it exists: in the campaign's rock gardens the hull clipped submerged
+    rocks (up to 1.5 m in radius) bounding a narrow opening, mapped from their near-face
+    echoes only and so smaller than they are on the opening's side (rock-garden-01000,
+    -01002, -01004, -01010). Cells filled so and seen clear from elsewhere are cleared as
+    any others. Off because with 1.0 m (9a2536c) the first four garden seeds all failed
+    (two passed on the same code without it): the filled cells reached the boat ("boat in
+    an obstacle") and closed ways along the line."""
     log_odds: SonarLogOdds = field(default_factory=SonarLogOdds)
     """Sonar layer inverse model (TOML ``[map.sonar.log_odds]``)."""
 

@@ -35,12 +35,14 @@ obstacle while BIT* searches (up to ``retry_max_factor`` × 1 clock s after fail
 **Longer searches after failed ones.** A search that runs out of its first-solution time
 (BIT* found nothing: not a boxed-in boat or a walled window, which no time would change)
 doubles the next search's time, up to ``retry_max_factor`` times the first (1 clock s →
-2 → 4), until a search finds a path or the global path changes. Why: on a rock line with
-only a narrow opening and a way round 35 m to the side (campaign rock-garden-01007, -01009,
--01011, -01019) BIT*'s first solution takes 0.1-2.3 s of wall time on an idle machine
-(median about 0.5 s), and every retry at a 0.5 s wall budget (1 clock s at 2x) started
-afresh: 22-30 searches in a row found nothing and the boat stalled in front of the line
-for 180 s. While searching, the controller holds on its stale path.
+2 → 4), until a search finds a path or the global path changes — but only while the boat
+has no path to follow (none, infeasible, or a cut path's prefix): a search blocks the
+checks of new grids, and a boat moving along a path must not go unchecked longer. Why:
+on a rock line with only a narrow opening and a way round 35 m to the side (campaign
+rock-garden-01007, -01009, -01011, -01019) BIT*'s first solution takes 0.1-2.3 s of wall
+time on an idle machine (median about 0.5 s), and every retry at a 0.5 s wall budget
+(1 clock s at 2x) started afresh: 22-30 searches in a row found nothing and the boat
+stalled in front of the line for 180 s. While searching, the controller holds.
 
 Since OMPL's BITstar cannot keep its tree across a moved goal (see
 :mod:`.lateral_bitstar`), each of these is a new search; a path that is still free is kept
@@ -239,7 +241,11 @@ class PlannerSession:
         return keep if len(keep) >= 2 else boat[None].copy()
 
     def search_factor(self) -> float:
-        """How many times the first search's time the next search gets (module doc)."""
+        """How many times the first search's time the next search gets (module doc): 1
+        while the boat has a path to follow (a search blocks the checks of new grids)."""
+        cur = self.current
+        if cur is not None and cur.feasible and cur is not self.cut and len(cur.points) > 1:
+            return 1.0
         return min(2.0 ** min(self.failed_searches, 30), self.retry_max_factor)
 
     def reason_to_plan(

@@ -202,7 +202,7 @@ def test_moved_obstacle_decays_away_in_the_configured_time() -> None:
 
 
 def _saturated_point_grid(depth: float | None) -> tuple[np.ndarray, tuple[int, int]]:
-    m = Mapper(MapParams(sonar=SonarModel(shadow_fill_m=0.0)), HERON)  # the echo's cell only
+    m = Mapper(None, HERON)  # shadow_fill_m 0 by default: the echo's cell only
     pt = np.array([[9.0, -1.0]], np.float32)
     for _ in range(10):
         m.integrate_sonar(pt, np.zeros(0, np.float32), 0.0, Pose(0.0, 0.0, 0.0))
@@ -329,7 +329,7 @@ def test_ray_origins_follow_the_vehicle_description(name: str, tmp_path) -> None
 
 def test_an_echo_occupies_its_beam_behind_it_to_the_shadow_fill_depth() -> None:
     # a submerged rock's near face 9 m ahead of the head: its body (the shadow) lies behind
-    m = Mapper(None, HERON)  # shadow_fill_m 1.0 m by default
+    m = Mapper(MapParams(sonar=SonarModel(shadow_fill_m=1.0)), HERON)  # off by default
     pose = Pose(0.0, 0.0, 0.0)
     origin = grid_origin(0, 0)
     echo = np.array([[SONAR_FWD + 9.0, 0.0]], np.float32)
@@ -340,8 +340,8 @@ def test_an_echo_occupies_its_beam_behind_it_to_the_shadow_fill_depth() -> None:
         assert sonar[cell(origin, SONAR_FWD + d + 0.1, 0.0)] > 0, d
     assert sonar[cell(origin, SONAR_FWD + 11.6, 0.0)] == 0  # past the fill and its halo
     assert sonar[cell(origin, SONAR_FWD + 7.4, 0.0)] == 0  # in front: untouched
-    # without the fill only the echo's 3x3 block
-    m0 = Mapper(MapParams(sonar=SonarModel(shadow_fill_m=0.0)), HERON)
+    # without the fill (the default) only the echo's 3x3 block
+    m0 = Mapper(None, HERON)
     m0.integrate_sonar(echo, np.zeros(0, np.float32), 0.0, pose)
     assert m0.grid.layers[1][cell(origin, SONAR_FWD + 10.6, 0.0)] == 0
     assert np.count_nonzero(m0.grid.layers[1]) < np.count_nonzero(sonar)

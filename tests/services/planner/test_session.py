@@ -19,6 +19,7 @@ CLEARANCE = 0.99
 ROCK = GridBuilder().disc(15.0, 0.0, 1.0).grid()  # on the straight path east: a search
 EAST = np.column_stack([np.linspace(0, 60, 61), np.zeros(61)])
 BOAT = np.array([0.0, 0.0])
+FREE = GridBuilder().grid()
 
 
 class SpyPlanner(LateralPlanner):
@@ -130,6 +131,20 @@ def test_each_search_that_found_nothing_doubles_the_next_ones_time_up_to_the_cap
     assert budgets(["timeout"] * 3, retry_max_factor=1.0) == [0.5, 0.5, 0.5]  # the cap off
 
 
+def test_no_longer_search_while_the_boat_has_a_path_to_follow() -> None:
+    # a replan whose search fails leaves the current (free) path: the boat moves on it, so
+    # the next search is not made longer (it would leave new grids unchecked for longer)
+    planner = ScriptedPlanner(["timeout"] * 3)
+    session = PlannerSession(planner)
+    session.set_global_path(GlobalPathIn("0->1", EAST))
+    session.plan = Plan(True, EAST.copy(), 60.0)
+    session.current = PathOut(EAST.copy(), True, 60.0)
+    for k in range(3):
+        session.step(100.0 + 0.2 * k, BOAT, FREE, grid_seq=1, replan="again", first_solution_s=0.5)
+    assert planner.budgets == [0.5, 0.5, 0.5] and session.failed_searches == 3
+    assert session.publishable() is session.current and session.current.feasible
+
+
 def test_no_longer_search_where_time_cannot_help_or_for_a_new_global_path() -> None:
     # a boxed-in boat (no search ran) resets the doubling; so does another global path
     assert budgets(["timeout", "timeout", "boxed", "timeout"]) == [0.5, 1.0, 2.0, 0.5]
@@ -171,9 +186,6 @@ def test_rock_garden_01019_a_too_short_search_gets_longer_until_it_finds_the_way
     found_flat, flat = run(1.0)
     assert not found_flat and flat.counters["no_path"] == 12
     assert "longer_searches" not in flat.counters
-
-
-FREE = GridBuilder().grid()
 
 
 def cut_session(planner: LateralPlanner) -> tuple[PlannerSession, list]:
