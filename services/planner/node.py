@@ -78,9 +78,10 @@ class PlannerConfig(ServiceConfig):
     cut_stop_m: float = 2.0
     """A path cut by new obstacles is published cut short this far (m) before its first
     blocked point while it is replanned (:mod:`.session`)."""
-    retry_max_factor: float = 4.0
+    retry_max_factor: float = 1.0
     """After searches that found no path in their time, each next one gets twice the time,
-    up to this many times ``infeasible_after_s`` (:mod:`.session`, "Longer searches")."""
+    up to this many times ``infeasible_after_s`` (:mod:`.session`, "Longer searches"); 1
+    (the default): off (see the session's doc for the campaign's evidence)."""
     slide_margin_m: float = 10.0
     """Replan when the boat is this close (m of arc length) to the searched window's end."""
     stale_s: float = 1.0

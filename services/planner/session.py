@@ -43,6 +43,10 @@ rock-garden-01007, -01009, -01011, -01019) BIT*'s first solution takes 0.1-2.3 s
 time on an idle machine (median about 0.5 s), and every retry at a 0.5 s wall budget
 (1 clock s at 2x) started afresh: 22-30 searches in a row found nothing and the boat
 stalled in front of the line for 180 s. While searching, the controller holds.
+Off by default (``retry_max_factor`` 1): with 4 (ab0fa32) 5 of the first 14 garden seeds
+passed (11 of 20 without it on 955f9c6); the traps became collisions — the paths the
+longer searches find are the narrow corridors through openings bounded by submerged rocks
+that BIT* is slow to find, and the hull clipped those rocks (rock-garden-01007, -01011).
 
 Since OMPL's BITstar cannot keep its tree across a moved goal (see
 :mod:`.lateral_bitstar`), each of these is a new search; a path that is still free is kept
@@ -121,7 +125,7 @@ class PlannerSession:
         planner: LateralPlanner,
         infeasible_after_s: float = 1.0,
         slide_margin_m: float = 10.0,
-        retry_max_factor: float = 4.0,
+        retry_max_factor: float = 1.0,
         cut_stop_m: float = 2.0,
     ) -> None:
         if retry_max_factor < 1:

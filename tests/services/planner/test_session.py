@@ -116,6 +116,7 @@ class ScriptedPlanner(LateralPlanner):
 
 
 def budgets(outcomes: list[str], retry_max_factor: float = 4.0, new_path_at: int = -1) -> list:
+    """The first-solution times the searches of ``outcomes`` are given (0.5 s first)."""
     planner = ScriptedPlanner(outcomes)
     session = PlannerSession(planner, retry_max_factor=retry_max_factor)
     session.set_global_path(GlobalPathIn("0->1", EAST))
@@ -128,14 +129,15 @@ def budgets(outcomes: list[str], retry_max_factor: float = 4.0, new_path_at: int
 
 def test_each_search_that_found_nothing_doubles_the_next_ones_time_up_to_the_cap() -> None:
     assert budgets(["timeout"] * 5 + ["path", "timeout"]) == [0.5, 1.0, 2.0, 2.0, 2.0, 2.0, 0.5]
-    assert budgets(["timeout"] * 3, retry_max_factor=1.0) == [0.5, 0.5, 0.5]  # the cap off
+    assert budgets(["timeout"] * 3, retry_max_factor=1.0) == [0.5, 0.5, 0.5]  # off
+    assert PlannerSession(ScriptedPlanner([])).retry_max_factor == 1.0  # off by default
 
 
 def test_no_longer_search_while_the_boat_has_a_path_to_follow() -> None:
     # a replan whose search fails leaves the current (free) path: the boat moves on it, so
     # the next search is not made longer (it would leave new grids unchecked for longer)
     planner = ScriptedPlanner(["timeout"] * 3)
-    session = PlannerSession(planner)
+    session = PlannerSession(planner, retry_max_factor=4.0)
     session.set_global_path(GlobalPathIn("0->1", EAST))
     session.plan = Plan(True, EAST.copy(), 60.0)
     session.current = PathOut(EAST.copy(), True, 60.0)
