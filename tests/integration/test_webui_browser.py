@@ -210,6 +210,14 @@ def odom(x: float, y: float, yaw: float = 0.3) -> Odom:
     return Odom(lat=0.0, lon=0.0, x=x, y=y, yaw=yaw, v=0.8, omega=0.0, fix_ok=True, hdop=0.8)
 
 
+def on_map(page: Any) -> tuple[float, float]:
+    """The boat marker's place (px) relative to the map's corner: the page's layout may
+    shift as panels fill (a health table growing moved the map 130 px down in one run)."""
+    boat, map_ = page.locator("#boat").bounding_box(), page.locator("#map").bounding_box()
+    assert boat is not None and map_ is not None
+    return boat["x"] - map_["x"], boat["y"] - map_["y"]
+
+
 def test_page_loads_with_only_loopback_and_the_boat_marker_follows_odom(
     stack: Stack, browser: Any, tmp_path: Path
 ) -> None:
@@ -219,13 +227,12 @@ def test_page_loads_with_only_loopback_and_the_boat_marker_follows_odom(
         page.wait_for_selector("#action")
         stack.bus.publish("nav/odom", odom(10.0, 5.0))
         page.wait_for_selector('#boat[data-x="10.0"], #boat[data-x="10"]', timeout=20_000)
-        box0 = page.locator("#boat").bounding_box()
+        box0 = on_map(page)
         stack.bus.publish("nav/odom", odom(60.0, 5.0))
         page.wait_for_selector('#boat[data-x="60.0"], #boat[data-x="60"]', timeout=20_000)
-        box1 = page.locator("#boat").bounding_box()
-        assert box0 is not None and box1 is not None
-        assert box1["x"] > box0["x"] + 5  # 50 m east is to the right on a north-up map
-        assert abs(box1["y"] - box0["y"]) < 3
+        box1 = on_map(page)
+        assert box1[0] > box0[0] + 5  # 50 m east is to the right on a north-up map
+        assert abs(box1[1] - box0[1]) < 3
         # the policy's edges are drawn, the health table lists the real services
         page.wait_for_selector("path.edge-stoch.edge-0", state="attached")
         page.wait_for_selector('[data-service="executor"]', timeout=20_000)
