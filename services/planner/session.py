@@ -141,6 +141,8 @@ class PlannerSession:
         """Searches in a row that found no path in their time (module doc)."""
         self.cut: PathOut | None = None
         """The prefix of a cut path published while it is replanned (module doc)."""
+        self._prefix = np.zeros((0, 2))
+        """The free prefix :meth:`reason_to_plan` found when it saw the path cut."""
         self.global_path: GlobalPathIn | None = None
         self.frame: CurvilinearFrame | None = None
         self.progress: float | None = None
@@ -266,10 +268,13 @@ class PlannerSession:
         if grid is None or grid_seq == self._grid_checked:
             return ""
         self._grid_checked = grid_seq
-        if self.current is not None and not self._free(
-            grid, self._window_ahead(self.current.points, boat), boat
-        ):
-            return "path cut by new obstacles"
+        if self.current is not None:
+            ahead = self._window_ahead(self.current.points, boat)
+            if len(ahead) >= 2:
+                prefix = self.free_prefix(grid, ahead, boat)
+                if prefix is not ahead:  # the free part only: cut
+                    self._prefix = prefix
+                    return "path cut by new obstacles"
         if plan.trivial or plan.window is None:
             return ""
         if self.progress is not None and self.progress > plan.window.p_end - self.slide_margin_m:
@@ -316,20 +321,19 @@ class PlannerSession:
             self._count("replans_requested")
         elif why == "path cut by new obstacles":
             self._count("path_cut")
-            if self.current is not None and grid is not None:
-                ahead = self._window_ahead(self.current.points, boat)
-                prefix = self.free_prefix(grid, ahead, boat)
-                self.current = self.cut = PathOut(prefix, True, float(polyline_length(prefix)[-1]))
-                if on_solution is not None:
-                    on_solution(self.cut)
+            prefix = self._prefix
+            self.current = self.cut = PathOut(prefix, True, float(polyline_length(prefix)[-1]))
+            if on_solution is not None:
+                on_solution(self.cut)
         elif why == "window slid":
             self._count("window_slides")
 
         if first_solution_s is None:
             first_solution_s = self.planner.params.first_solution_s
-        if self.search_factor() > 1:
+        factor = self.search_factor()
+        if factor > 1:
             self._count("longer_searches")
-        first_solution_s *= self.search_factor()
+        first_solution_s *= factor
 
         def solved(pl: Plan) -> None:
             out = PathOut(pl.points.copy(), True, float(pl.cost))
