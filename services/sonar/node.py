@@ -17,7 +17,9 @@ gradians, :mod:`services.sonar.angles`), ``n_samples`` (1200) samples over ``ran
 * ``sonar/scan`` (:class:`SonarScan`): the boat-frame angle (rad, CCW, 0 = bow), the range
   the samples cover and the raw intensities, stamped with the time the ping was commanded;
 * ``sonar/obstacles`` (:class:`SonarObstacles`, same stamp): ``points`` the confirmed
-  obstacle (0 or 1 rows, boat FLU m: ``mount + r (cos a, sin a)``), ``clear_angles`` the
+  obstacle (0 or 1 rows, boat FLU m: ``mount + r (cos a, sin a)``; more when the ping
+  completes a run of detections of this sweep that confirms the run's earlier ones,
+  :mod:`~.persistence`), ``clear_angles`` the
   ping's angle, ``clear_range_m`` how far (from the transducer) that angle is clear — the
   detection's range, or the full range when nothing was detected. The blind zone
   (``detect.min_range_m`` = 2.5 m from the transducer) is unknown, never free.

@@ -35,10 +35,25 @@ point (in the local frame) is, seen from the transducer now, within ``neighbour_
 (5.4 deg: three 1.8 deg steps) of this ping's bearing, consistent in range and echo shape
 as above, and at least ``min_revisit_s`` (0.5 s) older, so that neighbouring pings of one
 sweep (38 ms apart) never confirm each other. The longest such streak counts.
+
+**An arc within one sweep** (this project's addition, ``arc_pings``): a detection is also
+confirmed when it ends a run of ``arc_pings`` (4) successive pings of one sweep — head angles
+at most ``arc_max_step_grad`` (4 gradians: two 1.8 deg steps) apart, each within
+``arc_max_dt_s`` (0.25 s) of the one before — that all had a detection, each within
+``range_tolerance_m`` of the one before (seen from the transducer then: a surface, not
+scattered spikes); the run's earlier pings, given out unconfirmed, are confirmed with it
+(:attr:`Verdict.arc_points`, the points to add to this ping's message). Why: a rock met near
+the blind zone is often in the sector for one sweep only (the boat turning to avoid it), so
+no later scan confirms it, and the boat hit it unmapped (the campaign's recording of
+rock-garden-01008: a submerged rock detected at 2.6-3.6 m in 7-10 successive pings on each of
+two sweeps 13 s apart, never confirmed, passed 0.93 m from the boat's centre). Every ping's
+detection needs its echo's acoustic shadow (:mod:`~.detect`), and a run of four spans 5.4
+deg, more than a fish or a bubble seen through the 2 deg beam. 0 = off (the paper's rule).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -46,6 +61,7 @@ import numpy as np
 
 from common.config import require_positive
 from common.geo import body_to_enu
+from services.sonar.angles import GRAD_PER_TURN
 from services.sonar.detect import PingAnalysis
 
 Pose = tuple[float, float, float]  # x, y (m), yaw (rad, CCW) in any fixed local frame
@@ -71,6 +87,13 @@ class PersistenceConfig:
     same head angle only)."""
     min_revisit_s: float = 0.5
     """An earlier detection at another head angle must be at least this old (s)."""
+    arc_pings: int = 4
+    """Successive pings of one sweep with consistent detections that confirm each other
+    (module docstring, "An arc within one sweep"); 0 = off."""
+    arc_max_step_grad: int = 4
+    """Largest head-angle step (gradians) between two pings of one arc."""
+    arc_max_dt_s: float = 0.25
+    """Largest time (s) between two pings of one arc."""
 
     def __post_init__(self) -> None:
         if self.n_scans < 1:
@@ -80,18 +103,44 @@ class PersistenceConfig:
         require_positive(self, ("range_tolerance_m", "window_m", "max_gap_s"), "persistence.")
         if self.neighbour_deg < 0 or self.min_revisit_s < 0:
             raise ValueError("persistence.neighbour_deg and min_revisit_s must be >= 0")
+        if self.arc_pings < 0 or self.arc_pings == 1 or self.arc_max_step_grad < 1:
+            raise ValueError(
+                "persistence.arc_pings must be 0 (off) or >= 2 and arc_max_step_grad >= 1, "
+                f"got {self.arc_pings} and {self.arc_max_step_grad}"
+            )
+        require_positive(self, ("arc_max_dt_s",), "persistence.")
 
 
 @dataclass(frozen=True)
 class Verdict:
     """The filter's answer for one ping: ``confirmed``; ``streak`` (successive consistent
     scans including this one, 0 without a detection); ``cosine`` and ``range_error_m``
-    against the previous detection of the bearing (None when there was none)."""
+    against the previous detection of the bearing (None when there was none); ``arc``:
+    the pings of this sweep's run of detections ending here (capped at ``arc_pings``; 0
+    without a detection or with the rule off);
+    ``arc_points``: the run's earlier pings, given out unconfirmed, that this one confirms
+    (module docstring): where their detections were."""
 
     confirmed: bool
     streak: int
     cosine: float | None = None
     range_error_m: float | None = None
+    arc: int = 0
+    arc_points: tuple[ArcPing, ...] = ()
+
+
+@dataclass(frozen=True)
+class ArcPing:
+    """One ping of a run of detections within a sweep: its head angle (gradians), time (s),
+    detection range (m from the transducer), boat-frame bearing (rad), the detection in the
+    local frame (None without a pose), and whether it was given out confirmed."""
+
+    key: int
+    stamp: float
+    range_m: float
+    bearing: float
+    point: tuple[float, float] | None
+    confirmed: bool
 
 
 @dataclass
@@ -125,10 +174,12 @@ class PersistenceFilter:
         self.cfg = cfg or PersistenceConfig()
         self.mount = (float(mount[0]), float(mount[1]))
         self._tracks: dict[int, _Track] = {}
+        self._arc: list[ArcPing] = []
 
     def reset(self) -> None:
         """Forget every bearing (e.g. after the device was lost)."""
         self._tracks.clear()
+        self._arc.clear()
 
     def __len__(self) -> int:
         return len(self._tracks)
@@ -159,6 +210,7 @@ class PersistenceFilter:
         det = analysis.detection
         if det is None:
             self._tracks.pop(key, None)
+            self._arc.clear()
             return Verdict(False, 0)
         cfg = self.cfg
         dr = analysis.spacing_m
@@ -191,7 +243,52 @@ class PersistenceFilter:
                 if s2 > streak:
                     streak, cos, err = s2, c2, e2
         self._tracks[key] = _Track(streak, det.range_m, stamp, offsets, prof, point)
-        return Verdict(streak >= cfg.n_scans, streak, cos, err)
+        confirmed = streak >= cfg.n_scans
+        arc, by_arc, earlier = self._extend_arc(
+            key, stamp, det.range_m, bearing, point, pose, confirmed
+        )
+        return Verdict(confirmed or by_arc, streak, cos, err, arc, earlier)
+
+    def _extend_arc(
+        self,
+        key: int,
+        stamp: float,
+        range_m: float,
+        bearing: float,
+        point: tuple[float, float] | None,
+        pose: Pose | None,
+        confirmed: bool,
+    ) -> tuple[int, bool, tuple[ArcPing, ...]]:
+        """Add this ping's detection to the sweep's run (or start a new one): the run's
+        length (capped at ``arc_pings``), whether it confirms this ping, and its earlier
+        pings given out unconfirmed, which it confirms now."""
+        cfg = self.cfg
+        if cfg.arc_pings == 0:
+            return 0, False, ()
+        run = self._arc
+        if run:
+            last = run[-1]
+            if last.point is not None and pose is not None:
+                expected = self._range_from(pose, last.point)
+            else:
+                expected = last.range_m
+            step = (key - last.key) % GRAD_PER_TURN  # the sector may straddle the bow (0)
+            joined = (
+                0 < min(step, GRAD_PER_TURN - step) <= cfg.arc_max_step_grad
+                and 0.0 <= stamp - last.stamp <= cfg.arc_max_dt_s
+                and abs(range_m - expected) <= cfg.range_tolerance_m
+            )
+            if not joined:
+                run.clear()
+        arc_ok = len(run) + 1 >= cfg.arc_pings
+        run.append(ArcPing(key, stamp, range_m, bearing, point, confirmed or arc_ok))
+        if not arc_ok:
+            return len(run), False, ()
+        earlier = tuple(p for p in run[:-1] if not p.confirmed)
+        if earlier:
+            run[:-1] = [dataclasses.replace(p, confirmed=True) for p in run[:-1]]
+        del run[: -cfg.arc_pings]  # only the last ping is ever looked at again
+        return len(run), True, earlier
 
     def _continue(
         self,

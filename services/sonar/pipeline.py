@@ -22,7 +22,10 @@ What a ping says along its bearing (``sonar/obstacles``), rays starting at the t
 - ``[0, min_range_m)`` (2.5 m) — the blind zone: **unknown**. It is never reported free:
   ``clear_range_m`` is measured from the transducer and the free segment of a clear angle
   is ``[min_range_m, clear_range_m]``; a consumer must not clear the blind zone.
-- a confirmed obstacle at ``r``: one point, and the angle is clear up to ``r``;
+- a confirmed obstacle at ``r``: one point, and the angle is clear up to ``r``; when the
+  ping ends a run of detections in this sweep that confirms it
+  (:mod:`~.persistence`, "An arc within one sweep"), also the run's earlier detections,
+  given out unconfirmed, as points in the boat frame now (``PingResult.arc_points``);
 - an unconfirmed detection at ``r`` (first sighting, or inconsistent with the previous
   scan): no point, clear only up to ``r`` (what is behind it is not known);
 - no detection: clear to the ping's full range.
@@ -38,10 +41,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from common.geo import enu_to_body
 from common.messages import SonarObstacles, SonarScan
 from services.sonar.angles import Sweep, grad_to_boat_rad
 from services.sonar.detect import DetectConfig, Detection, PingAnalysis, detect
-from services.sonar.persistence import PersistenceConfig, PersistenceFilter, Pose, Verdict
+from services.sonar.persistence import (
+    ArcPing,
+    PersistenceConfig,
+    PersistenceFilter,
+    Pose,
+    Verdict,
+)
 
 DEFAULT_DETECT = DetectConfig()
 
@@ -54,7 +64,7 @@ class PingResult:
     0 = bow); ``range_m``: the ping's range; ``analysis``: the detection stage's output;
     ``verdict``: the persistence filter's; ``point``: boat FLU (x, y) m of the confirmed
     obstacle or None; ``clear_range_m``: the bearing is clear (beyond the blind zone) up to
-    this range from the transducer.
+    this range from the transducer; ``arc_points``: see the attribute.
     """
 
     angle_grad: int
@@ -64,6 +74,8 @@ class PingResult:
     verdict: Verdict
     point: tuple[float, float] | None
     clear_range_m: float
+    arc_points: tuple[tuple[float, float], ...] = ()
+    """Earlier pings' detections this one confirmed (boat FLU m now; module docstring)."""
 
     @property
     def detection(self) -> Detection | None:
@@ -99,18 +111,32 @@ def process_ping(
     det = analysis.detection
     point = None
     clear = float(range_m)
+    fx, fy = persistence.mount
     if det is not None:
         clear = det.range_m
         if verdict.confirmed:
-            fx, fy = persistence.mount
             point = (fx + det.range_m * math.cos(bearing), fy + det.range_m * math.sin(bearing))
-    return PingResult(int(angle_grad), bearing, float(range_m), analysis, verdict, point, clear)
+    arc = tuple(_boat_point(p, (fx, fy), pose) for p in verdict.arc_points)
+    return PingResult(
+        int(angle_grad), bearing, float(range_m), analysis, verdict, point, clear, arc
+    )
+
+
+def _boat_point(p: ArcPing, mount: tuple[float, float], pose: Pose | None) -> tuple[float, float]:
+    """An earlier ping's detection in the boat frame now: from its local point with a pose,
+    else where it was in the boat frame at its ping (the boat taken as still between)."""
+    if pose is not None and p.point is not None:
+        bx, by = enu_to_body(p.point, *pose)[0]
+        return float(bx), float(by)
+    return (mount[0] + p.range_m * math.cos(p.bearing), mount[1] + p.range_m * math.sin(p.bearing))
 
 
 def obstacles_message(result: PingResult, stamp: float) -> SonarObstacles:
-    """``sonar/obstacles`` for one ping: the confirmed point (0 or 1 rows), the ping's
-    bearing as the one clear angle, ``clear_range_m`` (see the module docstring)."""
-    pts = np.zeros((0, 2), np.float32) if result.point is None else np.array([result.point])
+    """``sonar/obstacles`` for one ping: the earlier detections it confirmed and its own
+    confirmed point (0 or more rows), the ping's bearing as the one clear angle,
+    ``clear_range_m`` (see the module docstring)."""
+    rows = list(result.arc_points) + ([] if result.point is None else [result.point])
+    pts = np.array(rows, np.float64).reshape(-1, 2)
     return SonarObstacles(
         points=pts.astype(np.float32),
         clear_angles=np.array([result.bearing], np.float32),

@@ -276,8 +276,10 @@ def test_the_ping360_mount_comes_from_the_vehicle_description(
     tx, ty = x + 1.0 * math.cos(yaw), y + 1.0 * math.sin(yaw)
     face = math.hypot(rk.x - tx, rk.y - ty) - rk.radius
     assert face == pytest.approx(7.62, abs=0.02)
+    # The nearest ping's range is the face's (the pings of the rock's flanks, confirmed as
+    # an arc, are farther).
     ranges = np.array([o.clear_range_m for o in rock_obs])
-    assert float(np.median(ranges)) == pytest.approx(face, abs=0.15)
+    assert float(ranges.min()) == pytest.approx(face, abs=0.15)
     pts = np.concatenate([o.points for o in rock_obs])
     err = on_the_rock(world, pts)
     print(f"\nnode reads {node_reads}: {len(pts)} points, {np.median(err):+.3f} m off the face")
