@@ -2,7 +2,7 @@
 
     asv campaign run --missions N --seed S [--workers W | --ray ADDRESS]
                      [--scenario-set random] -o DIR [--time-scale 2] [--stall-s 180]
-                     [--timeout-s S]
+                     [--timeout-s S] [--record]
     asv campaign report DIR
 
 ``run`` draws missions ``0..N-1`` (world seeds ``S * 1000 + i``: a synthetic lake, its
@@ -13,9 +13,11 @@ with ``--ray``, as Ray tasks of 2 CPUs each on the cluster at ``ADDRESS``: ``aut
 ``host:6379``, ``ray://host:10001``, or ``local`` for a loopback-only instance on this
 machine, :mod:`sim.campaign.raypool`, the optional extra ``asv-nav[ray]``) and appends
 one JSON line per finished mission to ``DIR/results.jsonl``; a rerun skips the finished
-ones. A line per mission goes to stderr as it finishes, then the campaign's
-figures (:func:`sim.campaign.report.summarize`) as JSON on stdout; the report is written
-(``DIR/report/``) at the end. ``report`` rewrites the report from ``results.jsonl``.
+ones. ``--record``: each mission's whole bus is recorded into its ``run/log/`` (MCAP; the
+recorder of ``asv mission run --record``). A line per mission goes to stderr as it
+finishes, then the campaign's figures (:func:`sim.campaign.report.summarize`) as JSON on
+stdout; the report is written (``DIR/report/``) at the end. ``report`` rewrites the report
+from ``results.jsonl``.
 
 Refusals (exit 2, one line): ``--missions`` < 1, ``--workers`` < 1, ``--ray`` with
 ``--workers`` or with an empty address, ``--ray`` without Ray installed, a
@@ -71,7 +73,9 @@ def _run(a: argparse.Namespace) -> int:
         print(f"asv campaign run: {why}", file=sys.stderr)
         return 2
     logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="%(name)s: %(message)s")
-    cfg = RunConfig(time_scale=a.time_scale, stall_s=a.stall_s, timeout_s=a.timeout_s)
+    cfg = RunConfig(
+        time_scale=a.time_scale, stall_s=a.stall_s, timeout_s=a.timeout_s, record=a.record
+    )
     run_campaign(
         a.out,
         a.missions,
@@ -111,6 +115,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     r.add_argument("--time-scale", type=float, default=2.0, help="clock s per wall s (2)")
     r.add_argument("--stall-s", type=float, default=180.0, help="clock s without progress")
     r.add_argument("--timeout-s", type=float, default=None, help="wall-clock cap per mission")
+    r.add_argument("--record", action="store_true", help="record each mission's bus (MCAP)")
     rep = sub.add_parser("report", help="write DIR/report/ from DIR/results.jsonl")
     rep.add_argument("dir", help="campaign folder")
     a, rest = ap.parse_known_args(argv)

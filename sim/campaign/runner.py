@@ -73,6 +73,10 @@ class RunConfig:
     services: tuple[str, ...] = SERVICES
     progress_s: float = 5.0
     """How often (wall s) the stall rule looks."""
+    record: bool = False
+    """Record each mission's whole bus into ``run/log/`` (MCAP, ~28 MB for a 200 s garden
+    run; ``asv campaign run --record``): a failure can then be looked at and its inputs
+    replayed into the mapper or the sonar filter offline."""
 
 
 @dataclass
@@ -181,6 +185,7 @@ def run_one(spec: MissionSpec, root: Path, cfg: RunConfig) -> MissionRecord:
                 timeout_s=cfg.timeout_s,
                 progress_s=cfg.progress_s,
                 out=out,
+                record=cfg.record,
                 stop=stop_rule(spec, stall),
                 watch_setup=setup,
             )

@@ -550,13 +550,18 @@ def test_run_one_records_a_verdict_as_no_intervention(
               "distance_m": 80.0, "edges": {"0": "A"}}  # fmt: skip
     said = "verdict: passed the rock garden (17 m beyond it, -31 m lateral)"
 
+    asked: list[bool] = []
+
     def fake_run(*a: Any, **k: Any) -> RunResult:
         assert k["stop"] is not None
+        asked.append(k["record"])
         return RunResult(report, {}, [], "", 1.0, stopped=said)
 
     monkeypatch.setattr(runner, "run_mission", fake_run)
     rec = runner.run_one(spec, spec.dir.parent, runner.RunConfig())
     assert rec.stopped == said and rec.success and rec.interventions == 0
+    runner.run_one(spec, spec.dir.parent, runner.RunConfig(record=True))
+    assert asked == [False, True]  # the bus is recorded only when asked (--record)
     assert rec.intervention_reasons == [] and not rec.completed
     from sim.campaign.report import failure_reasons
 

@@ -9,6 +9,8 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import pytest
+
 from common.messages import ExecutorState, Health, SimTruth
 from sim.campaign.results import ResultsLog
 from sim.campaign.runner import (
@@ -166,3 +168,21 @@ def test_success_needs_every_reachable_target_and_no_incident() -> None:
     for change in ({"targets_sampled": 1}, {"collisions": 1}, {"interventions": 1},
                    {"completed": False}):  # fmt: skip
         assert not success(spec, {**ok, **change})  # type: ignore[arg-type]
+
+
+def test_cli_record_flag_reaches_the_run_config(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from sim.campaign import runner
+    from sim.campaign.cli import main
+
+    seen: list = []
+
+    def fake_campaign(*a, cfg=None, **k):  # noqa: ANN001, ANN002, ANN003, ANN202
+        seen.append(cfg.record)
+        return []
+
+    monkeypatch.setattr(runner, "run_campaign", fake_campaign)
+    for extra in ([], ["--record"]):
+        main(["run", "--missions", "1", "-o", str(tmp_path / "c"), *extra])
+    assert seen == [False, True]
