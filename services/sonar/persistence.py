@@ -37,8 +37,8 @@ as above, and at least ``min_revisit_s`` (0.5 s) older, so that neighbouring pin
 sweep (38 ms apart) never confirm each other. The longest such streak counts.
 
 **An arc within one sweep** (this project's addition, ``arc_pings``): a detection is also
-confirmed when it ends a run of ``arc_pings`` (4) successive pings of one sweep — head angles
-at most ``arc_max_step_grad`` (4 gradians: two 1.8 deg steps) apart, each within
+confirmed when it ends a run of ``arc_pings`` (4 when on) successive pings of one sweep —
+head angles at most ``arc_max_step_grad`` (4 gradians: two 1.8 deg steps) apart, each within
 ``arc_max_dt_s`` (0.25 s) of the one before — that all had a detection, each within
 ``range_tolerance_m`` of the one before (seen from the transducer then: a surface, not
 scattered spikes); the run's earlier pings, given out unconfirmed, are confirmed with it
@@ -48,7 +48,17 @@ no later scan confirms it, and the boat hit it unmapped (the campaign's recordin
 rock-garden-01008: a submerged rock detected at 2.6-3.6 m in 7-10 successive pings on each of
 two sweeps 13 s apart, never confirmed, passed 0.93 m from the boat's centre). Every ping's
 detection needs its echo's acoustic shadow (:mod:`~.detect`), and a run of four spans 5.4
-deg, more than a fish or a bubble seen through the 2 deg beam. 0 = off (the paper's rule).
+deg, more than a fish or a bubble seen through the 2 deg beam.
+
+**Off by default** (``arc_pings = 0``, the paper's rule alone). Replaying the sonar pings of
+two recorded garden runs through the filter, the part of the submerged rocks' surface
+within 4 m of the boat that the map (with the planner's memory) holds went from 0.83 to
+0.95 and from 0.51 to 0.67 with ``arc_pings = 4`` — but the openings between the rocks got
+narrower on the map too (in one, the mapped opening was wide enough for the boat's
+clearance in 51 % of the grids instead of 82 %), and in closed loop (549d15f, ``asv campaign
+run --scenario-set rock-garden --seed 1``) the first four garden missions, which had all
+passed without it, failed: three trapped in front of a 4-5 m opening, one hull on a rock
+bounding one. The sonar is not what limits the garden there; set 4 to use it.
 """
 
 from __future__ import annotations
@@ -87,9 +97,9 @@ class PersistenceConfig:
     same head angle only)."""
     min_revisit_s: float = 0.5
     """An earlier detection at another head angle must be at least this old (s)."""
-    arc_pings: int = 4
+    arc_pings: int = 0
     """Successive pings of one sweep with consistent detections that confirm each other
-    (module docstring, "An arc within one sweep"); 0 = off."""
+    (module docstring, "An arc within one sweep"; 4 when used); 0 = off (the default)."""
     arc_max_step_grad: int = 4
     """Largest head-angle step (gradians) between two pings of one arc."""
     arc_max_dt_s: float = 0.25

@@ -21,8 +21,12 @@ from services.sonar.persistence import PersistenceConfig, PersistenceFilter
 from services.sonar.pipeline import obstacles_message, process_ping
 
 MOUNT = (0.6, 0.0)
-STEP = 2  # gradians: the sonar's 1.8 deg step
 DT = 0.04  # s between pings (25 Hz at 20 m)
+ARC = PersistenceConfig(arc_pings=4)  # the rule is off by default
+
+
+def arc_filter() -> PersistenceFilter:
+    return PersistenceFilter(ARC, mount=MOUNT)
 
 
 def face_range(key: int, face_x: float = 4.0) -> float:
@@ -44,7 +48,7 @@ def sweep(
 
 def test_four_successive_detections_confirm_each_other() -> None:
     keys = [10, 12, 14, 16, 18]
-    f = PersistenceFilter(mount=MOUNT)
+    f = arc_filter()
     v = sweep(f, keys, [face_range(k) for k in keys])
     assert [x.confirmed for x in v] == [False, False, False, True, True]
     assert [x.streak for x in v] == [1] * 5  # no earlier scan: the paper's rule alone says no
@@ -53,32 +57,32 @@ def test_four_successive_detections_confirm_each_other() -> None:
     assert v[4].arc_points == ()
     for p, k in zip(v[3].arc_points, keys, strict=False):
         assert p.range_m == pytest.approx(face_range(k), abs=0.05)
-    # The paper's rule (arc off): none of them.
-    g = PersistenceFilter(PersistenceConfig(arc_pings=0), mount=MOUNT)
+    # The paper's rule (arc off, the default): none of them.
+    g = PersistenceFilter(mount=MOUNT)
     assert not any(x.confirmed for x in sweep(g, keys, [face_range(k) for k in keys]))
 
 
 def test_short_broken_or_scattered_runs_do_not_confirm() -> None:
     keys = [10, 12, 14, 16, 18, 20]
     # Three pings, then open water, then three more: never four in a row.
-    f = PersistenceFilter(mount=MOUNT)
+    f = arc_filter()
     r = [face_range(k) for k in keys]
     v = sweep(f, keys, r[:3] + [None] + r[4:6])
     assert not any(x.confirmed for x in v)
     # Scattered ranges (2 m apart from ping to ping: spikes, not a surface).
-    g = PersistenceFilter(mount=MOUNT)
+    g = arc_filter()
     assert not any(x.confirmed for x in sweep(g, keys[:5], [6.0, 8.0, 6.0, 8.0, 6.0]))
     # Pings too far apart in time (the sweep paused: 0.5 s between them).
-    h = PersistenceFilter(mount=MOUNT)
+    h = arc_filter()
     for i, k in enumerate(keys[:5]):
         x = rock(face_range(k), seed=i)
         assert not h.update(k, detect(x, RANGE), float(grad_to_boat_rad(k)), 0.5 * i).confirmed
     # Head angles 5 steps apart (not one sweep's successive pings).
-    w = PersistenceFilter(mount=MOUNT)
+    w = arc_filter()
     far = [10, 20, 30, 40, 50]
     assert not any(x.confirmed for x in sweep(w, far, [face_range(k) for k in far]))
     # A lone transient among open-water pings.
-    z = PersistenceFilter(mount=MOUNT)
+    z = arc_filter()
     lone = [None, None, 7.0, None, None]
     assert not any(x.confirmed for x in sweep(z, keys[:5], lone))
 
@@ -86,7 +90,7 @@ def test_short_broken_or_scattered_runs_do_not_confirm() -> None:
 def test_a_run_across_the_bow_joins() -> None:
     """The sector is centred on the bow: head angles 396, 398, 0, 2 are successive."""
     keys = [396, 398, 0, 2]
-    f = PersistenceFilter(mount=MOUNT)
+    f = arc_filter()
     v = sweep(f, keys, [face_range(k) for k in keys])
     assert v[3].confirmed and len(v[3].arc_points) == 3
 
@@ -96,7 +100,7 @@ def test_the_completing_ping_carries_the_run_in_the_boat_frame_now() -> None:
     (ENU), expressed in the boat frame of the completing ping."""
     keys = [10, 12, 14, 16]
     face_enu_x = 10.0  # the face is the line x = 10 m (ENU); the boat heads east (yaw 0)
-    f = PersistenceFilter(mount=MOUNT)
+    f = arc_filter()
     msgs, poses = [], []
     for i, k in enumerate(keys):
         pose = (0.05 * i, 0.0, 0.0)
@@ -129,7 +133,7 @@ def test_arc_settings_are_checked() -> None:
 
 def test_a_reset_forgets_the_run() -> None:
     keys = [10, 12, 14, 16]
-    f = PersistenceFilter(mount=MOUNT)
+    f = arc_filter()
     sweep(f, keys[:3], [face_range(k) for k in keys[:3]])
     f.reset()
     x = Ping(7).clutter().level(2.5, face_range(16), 8.0).echo(face_range(16), 150.0).u8()
