@@ -115,13 +115,23 @@ class MapperNode(Service):
         self._depth: SonarDepth | None = None
         self._last_in: dict[str, float] = {}
         self.last: OccupancyGrid | None = None
-        self.subscribe(Odom.TOPIC, self._on_odom)
-        self.subscribe(WATERLINE, self._on_sensor(WATERLINE))
-        self.subscribe(OBSTACLES, self._on_sensor(OBSTACLES))
-        self.subscribe(SonarDepth.TOPIC, self._on_depth)
+        self._inputs: dict[str, Callable] = {
+            Odom.TOPIC: self._on_odom,
+            WATERLINE: self._on_sensor(WATERLINE),
+            OBSTACLES: self._on_sensor(OBSTACLES),
+            SonarDepth.TOPIC: self._on_depth,
+        }
+        for topic, cb in self._inputs.items():
+            self.subscribe(topic, cb)
         self.timer(cfg.rate_hz, self._tick, name="publish", main=True)
 
     # -- inputs (subscription threads): queue only -------------------------------
+    def feed(self, topic: str, msg: Odom | Waterline | SonarObstacles | SonarDepth) -> None:
+        """Hand one input message to the node as its subscription would (an offline replay
+        that drives :meth:`step` itself: ``sim.campaign.mapcheck``); KeyError for a topic
+        the node does not take."""
+        self._inputs[topic](msg)
+
     def _on_odom(self, msg: Odom) -> None:
         with self._lock:
             self._odom.append(msg)

@@ -4,6 +4,7 @@
                      [--scenario-set random] -o DIR [--time-scale 2] [--stall-s 180]
                      [--timeout-s S] [--record]
     asv campaign report DIR
+    asv campaign mapcheck MISSION_DIR [--rescan] [--sonar TOML] [--mapper TOML]
 
 ``run`` draws missions ``0..N-1`` (world seeds ``S * 1000 + i``: a synthetic lake, its
 exact policy, the true edge outcomes, unmapped obstacles, wind, GPS-degraded zones;
@@ -18,6 +19,11 @@ recorder of ``asv mission run --record``). A line per mission goes to stderr as 
 finishes, then the campaign's figures (:func:`sim.campaign.report.summarize`) as JSON on
 stdout; the report is written (``DIR/report/``) at the end. ``report`` rewrites the report
 from ``results.jsonl``.
+
+``mapcheck`` replays a recorded mission's sensor inputs into a fresh mapper and prints, as
+JSON, how much of the true rocks the map held (:mod:`sim.campaign.mapcheck`); ``--rescan``
+makes the sonar's obstacles again from its recorded pings, ``--sonar`` / ``--mapper`` are
+service config TOMLs (``[persistence]``, ``[map]`` ...) to try instead of the defaults.
 
 Refusals (exit 2, one line): ``--missions`` < 1, ``--workers`` < 1, ``--ray`` with
 ``--workers`` or with an empty address, ``--ray`` without Ray installed, a
@@ -97,6 +103,33 @@ def _run(a: argparse.Namespace) -> int:
     return 0
 
 
+def _mapcheck(a: argparse.Namespace) -> int:
+    from common import config, vehicle
+    from services.mapper.node import MapperConfig
+    from services.sonar.node import SonarConfig
+    from sim.campaign import mapcheck as mc
+
+    try:
+        mcap, rocks = mc.mission_log(a.mission)
+        desc = vehicle.load(a.vehicle_description)
+        mapper = config.load(MapperConfig, a.mapper, {"vehicle_description": str(desc.path)})
+        sonar = config.load(SonarConfig, a.sonar)
+    except (mc.MapcheckError, config.ConfigError, OSError) as e:
+        print(f"asv campaign mapcheck: {e}", file=sys.stderr)
+        return 2
+    records = mc.read_log(mcap)
+    if a.rescan:
+        records = mc.rescan(records, sonar, (desc.ping360.forward_m, desc.ping360.left_m))
+    params = mc.CheckParams()
+    steps = mc.replay(records, mapper, params.memory_s, params.occupied_level)
+    print(
+        json.dumps(
+            {"mission": str(a.mission), "rescan": a.rescan, **mc.check(steps, rocks, params)}
+        )
+    )
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="asv campaign", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -118,7 +151,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     r.add_argument("--record", action="store_true", help="record each mission's bus (MCAP)")
     rep = sub.add_parser("report", help="write DIR/report/ from DIR/results.jsonl")
     rep.add_argument("dir", help="campaign folder")
+    chk = sub.add_parser("mapcheck", help="how much of the true rocks a recorded run's map held")
+    chk.add_argument("mission", type=Path, help="mission folder run with --record")
+    chk.add_argument("--rescan", action="store_true", help="sonar obstacles again from the pings")
+    chk.add_argument("--sonar", type=Path, default=None, help="sonar service config TOML")
+    chk.add_argument("--mapper", type=Path, default=None, help="mapper service config TOML")
+    chk.add_argument(
+        "--vehicle-description", default="heron-sim", help="the run's (default heron-sim)"
+    )
     a, rest = ap.parse_known_args(argv)
+    if a.cmd == "mapcheck":
+        if rest:
+            ap.error(f"unrecognized arguments: {' '.join(rest)}")
+        return _mapcheck(a)
     if a.cmd == "report":
         from sim.campaign.report import main as report_main
 
