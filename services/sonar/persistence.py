@@ -51,13 +51,14 @@ detection needs its echo's acoustic shadow (:mod:`~.detect`), and a run of four 
 deg, more than a fish or a bubble seen through the 2 deg beam.
 
 **Off by default** (``arc_pings = 0``, the paper's rule alone). Replaying the sonar pings of
-two recorded garden runs through the filter, the part of the submerged rocks' surface
-within 4 m of the boat that the map (with the planner's memory) holds went from 0.83 to
-0.95 and from 0.51 to 0.67 with ``arc_pings = 4`` — but the openings between the rocks got
-narrower on the map too (in one, the mapped opening was wide enough for the boat's
-clearance in 51 % of the grids instead of 82 %), and in closed loop (549d15f, ``asv campaign
-run --scenario-set rock-garden --seed 1``) the first four garden missions, which had all
-passed without it, failed: three trapped in front of a 4-5 m opening, one hull on a rock
+two recorded garden runs through the filter (``asv campaign mapcheck DIR --rescan --sonar
+T``, :mod:`sim.campaign.mapcheck`), the part of the submerged rocks' outline within 4 m of
+the boat that the map (with the planner's memory) held went from 0.85 to 0.96 and from
+0.58 to 0.67 with ``arc_pings = 4`` — but the openings between the rocks got narrower on
+the map too (passable for the boat's clearance in 0.11 of the grids instead of 0.19, and
+0.32 instead of 0.34), and in closed loop (549d15f, ``asv campaign run --scenario-set
+rock-garden --seed 1``) the first four garden missions, which had all passed without it,
+failed: three trapped in front of a 4-5 m opening, one hull on a rock
 bounding one. The sonar is not what limits the garden there; set 4 to use it.
 """
 
