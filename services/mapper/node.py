@@ -121,8 +121,10 @@ class MapperNode(Service):
             OBSTACLES: self._on_sensor(OBSTACLES),
             SonarDepth.TOPIC: self._on_depth,
         }
-        for topic, cb in self._inputs.items():
-            self.subscribe(topic, cb)
+        self.subscribe(Odom.TOPIC, self._inputs[Odom.TOPIC])
+        self.subscribe(WATERLINE, self._inputs[WATERLINE])
+        self.subscribe(OBSTACLES, self._inputs[OBSTACLES])
+        self.subscribe(SonarDepth.TOPIC, self._inputs[SonarDepth.TOPIC])
         self.timer(cfg.rate_hz, self._tick, name="publish", main=True)
 
     # -- inputs (subscription threads): queue only -------------------------------
