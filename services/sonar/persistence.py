@@ -126,9 +126,7 @@ class PersistenceConfig:
 class Verdict:
     """The filter's answer for one ping: ``confirmed``; ``streak`` (successive consistent
     scans including this one, 0 without a detection); ``cosine`` and ``range_error_m``
-    against the previous detection of the bearing (None when there was none); ``arc``:
-    the pings of this sweep's run of detections ending here (capped at ``arc_pings``; 0
-    without a detection or with the rule off);
+    against the previous detection of the bearing (None when there was none);
     ``arc_points``: the run's earlier pings, given out unconfirmed, that this one confirms
     (module docstring): where their detections were."""
 
@@ -136,7 +134,6 @@ class Verdict:
     streak: int
     cosine: float | None = None
     range_error_m: float | None = None
-    arc: int = 0
     arc_points: tuple[ArcPing, ...] = ()
 
 
@@ -205,6 +202,16 @@ class PersistenceFilter:
         tx, ty = body_to_enu(self.mount, *pose)[0]
         return math.hypot(point[0] - tx, point[1] - ty)
 
+    def _expected_range(
+        self, pose: Pose | None, point: tuple[float, float] | None, range_m: float
+    ) -> float:
+        """Where an earlier detection (its local ``point``, its ``range_m``) should be now:
+        its range from the transducer at ``pose`` when both are known, else its own range
+        (the paper's plain rule)."""
+        if point is not None and pose is not None:
+            return self._range_from(pose, point)
+        return range_m
+
     def update(
         self,
         key: int,
@@ -255,10 +262,8 @@ class PersistenceFilter:
                     streak, cos, err = s2, c2, e2
         self._tracks[key] = _Track(streak, det.range_m, stamp, offsets, prof, point)
         confirmed = streak >= cfg.n_scans
-        arc, by_arc, earlier = self._extend_arc(
-            key, stamp, det.range_m, bearing, point, pose, confirmed
-        )
-        return Verdict(confirmed or by_arc, streak, cos, err, arc, earlier)
+        by_arc, earlier = self._extend_arc(key, stamp, det.range_m, bearing, point, pose, confirmed)
+        return Verdict(confirmed or by_arc, streak, cos, err, earlier)
 
     def _extend_arc(
         self,
@@ -269,20 +274,17 @@ class PersistenceFilter:
         point: tuple[float, float] | None,
         pose: Pose | None,
         confirmed: bool,
-    ) -> tuple[int, bool, tuple[ArcPing, ...]]:
-        """Add this ping's detection to the sweep's run (or start a new one): the run's
-        length (capped at ``arc_pings``), whether it confirms this ping, and its earlier
-        pings given out unconfirmed, which it confirms now."""
+    ) -> tuple[bool, tuple[ArcPing, ...]]:
+        """Add this ping's detection to the sweep's run (or start a new one): whether the
+        run confirms this ping, and its earlier pings given out unconfirmed, which it
+        confirms now."""
         cfg = self.cfg
         if cfg.arc_pings == 0:
-            return 0, False, ()
+            return False, ()
         run = self._arc
         if run:
             last = run[-1]
-            if last.point is not None and pose is not None:
-                expected = self._range_from(pose, last.point)
-            else:
-                expected = last.range_m
+            expected = self._expected_range(pose, last.point, last.range_m)
             step = (key - last.key) % GRAD_PER_TURN  # the sector may straddle the bow (0)
             joined = (
                 0 < min(step, GRAD_PER_TURN - step) <= cfg.arc_max_step_grad
@@ -294,12 +296,12 @@ class PersistenceFilter:
         arc_ok = len(run) + 1 >= cfg.arc_pings
         run.append(ArcPing(key, stamp, range_m, bearing, point, confirmed or arc_ok))
         if not arc_ok:
-            return len(run), False, ()
+            return False, ()
         earlier = tuple(p for p in run[:-1] if not p.confirmed)
         if earlier:
             run[:-1] = [dataclasses.replace(p, confirmed=True) for p in run[:-1]]
         del run[: -cfg.arc_pings]  # only the last ping is ever looked at again
-        return len(run), True, earlier
+        return True, earlier
 
     def _continue(
         self,
@@ -312,11 +314,7 @@ class PersistenceFilter:
         """(streak, cosine, range error) of a detection at ``range_m`` (m) with intensity
         vector ``prof`` at ``offsets`` following ``prev``: ``prev.streak + 1`` when
         consistent in range and echo shape, else 1."""
-        if prev.point is not None and pose is not None:
-            expected = self._range_from(pose, prev.point)
-        else:
-            expected = prev.range_m
-        err = range_m - expected
+        err = range_m - self._expected_range(pose, prev.point, prev.range_m)
         if np.array_equal(prev.offsets, offsets):
             other = prev.profile
         else:

@@ -115,11 +115,17 @@ def process_ping(
     if det is not None:
         clear = det.range_m
         if verdict.confirmed:
-            point = (fx + det.range_m * math.cos(bearing), fy + det.range_m * math.sin(bearing))
+            point = _flu((fx, fy), det.range_m, bearing)
     arc = tuple(_boat_point(p, (fx, fy), pose) for p in verdict.arc_points)
     return PingResult(
         int(angle_grad), bearing, float(range_m), analysis, verdict, point, clear, arc
     )
+
+
+def _flu(mount: tuple[float, float], r: float, bearing: float) -> tuple[float, float]:
+    """Boat FLU (x, y) m of a detection ``r`` m from the transducer at ``mount`` along the
+    boat-frame ``bearing`` (rad)."""
+    return (mount[0] + r * math.cos(bearing), mount[1] + r * math.sin(bearing))
 
 
 def _boat_point(p: ArcPing, mount: tuple[float, float], pose: Pose | None) -> tuple[float, float]:
@@ -128,7 +134,7 @@ def _boat_point(p: ArcPing, mount: tuple[float, float], pose: Pose | None) -> tu
     if pose is not None and p.point is not None:
         bx, by = enu_to_body(p.point, *pose)[0]
         return float(bx), float(by)
-    return (mount[0] + p.range_m * math.cos(p.bearing), mount[1] + p.range_m * math.sin(p.bearing))
+    return _flu(mount, p.range_m, p.bearing)
 
 
 def obstacles_message(result: PingResult, stamp: float) -> SonarObstacles:
@@ -136,9 +142,8 @@ def obstacles_message(result: PingResult, stamp: float) -> SonarObstacles:
     confirmed point (0 or more rows), the ping's bearing as the one clear angle,
     ``clear_range_m`` (see the module docstring)."""
     rows = list(result.arc_points) + ([] if result.point is None else [result.point])
-    pts = np.array(rows, np.float64).reshape(-1, 2)
     return SonarObstacles(
-        points=pts.astype(np.float32),
+        points=np.array(rows, np.float32).reshape(-1, 2),
         clear_angles=np.array([result.bearing], np.float32),
         clear_range_m=result.clear_range_m,
         stamp=stamp,

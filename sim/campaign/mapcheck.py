@@ -36,6 +36,7 @@ did not hold, or openings the map closed; docs/architecture.md, "Autonomy campai
 from __future__ import annotations
 
 import math
+import uuid
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,6 +47,8 @@ from scipy.ndimage import distance_transform_edt
 
 from common import messages as M
 from common.bus import Bus
+from common.config import ConfigError
+from common.geo import body_to_enu, enu_to_body
 from common.schema import Message
 from services.mapper.node import MapperConfig, MapperNode
 from services.planner.collision import Grid
@@ -158,7 +161,7 @@ def replay(
 ) -> Iterator[Step]:
     """Feed a fresh mapper node the records' inputs and step it at every recorded grid's
     stamp (module docstring)."""
-    node = MapperNode(Bus.memory("mapcheck"), mapper)
+    node = MapperNode(Bus.memory(f"mapcheck-{uuid.uuid4().hex[:8]}"), mapper)  # isolated
     memory = ObstacleMemory(memory_s, level)
     truth: tuple[float, float, float] | None = None
     odom: tuple[float, float, float] | None = None
@@ -185,14 +188,9 @@ def replay(
 def to_odom_frame(
     xy: np.ndarray, truth: tuple[float, float, float], odom: tuple[float, float, float]
 ) -> np.ndarray:
-    """True ENU points (n×2 m) where the boat's odometry frame puts them: moved with the
-    rigid motion that takes the true pose onto the odometry pose."""
-    d = odom[2] - truth[2]
-    c, s = math.cos(d), math.sin(d)
-    q = np.asarray(xy, float) - np.array(truth[:2])
-    return np.column_stack(
-        (odom[0] + c * q[:, 0] - s * q[:, 1], odom[1] + s * q[:, 0] + c * q[:, 1])
-    )
+    """True ENU points (n×2 m) where the boat's odometry frame puts them: in the boat frame
+    of the true pose, then out of the boat frame of the odometry pose."""
+    return body_to_enu(enu_to_body(xy, *truth), *odom)
 
 
 def _cells(g: Grid, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -283,19 +281,11 @@ def check(
     }
 
 
-def rocks_of(scenario: dict[str, Any]) -> list[Rock]:
-    """The rocks of a scenario's ``[[obstacle]]`` tables."""
-    return [
-        Rock(float(o["x"]), float(o["y"]), float(o["radius_m"]), float(o.get("top_m", 0.0)))
-        for o in scenario.get("obstacle", [])
-        if o.get("kind") == "rock"
-    ]
-
-
 def mission_log(mission_dir: str | Path) -> tuple[Path, list[Rock]]:
-    """The mission folder's MCAP and true rocks; :class:`MapcheckError` naming what is
-    missing."""
-    import tomllib
+    """The mission folder's MCAP and true rocks (its scenario read by
+    :func:`sim.scenario.load_scenario`); :class:`MapcheckError` naming what is missing or
+    wrong."""
+    from sim.scenario import load_scenario
 
     d = Path(mission_dir)
     sc = d / "scenario.toml"
@@ -305,7 +295,8 @@ def mission_log(mission_dir: str | Path) -> tuple[Path, list[Rock]]:
     if not logs:
         raise MapcheckError(f"{d}: no run/log/*.mcap (run the campaign with --record)")
     try:
-        rocks = rocks_of(tomllib.loads(sc.read_text(encoding="utf-8")))
-    except (tomllib.TOMLDecodeError, KeyError, TypeError, ValueError) as e:
-        raise MapcheckError(f"{sc}: {e}") from e
+        obstacles = load_scenario(sc).obstacle
+    except ConfigError as e:
+        raise MapcheckError(str(e)) from e
+    rocks = [Rock(o.x, o.y, o.radius_m, o.top_m) for o in obstacles if o.kind == "rock"]
     return logs[0], rocks
